@@ -1,0 +1,45 @@
+site_name: neuromotor
+site_description: Motor-cortex-inspired control of a differentiable musculoskeletal arm in PyTorch
+repo_name: neuromotor
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+  palette:
+    - scheme: default
+      primary: indigo
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.arithmatex:
+      generic: true
+  - pymdownx.superfences
+  - pymdownx.details
+extra_javascript:
+  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+plugins:
+  - search
+  - mkdocs-jupyter:
+      execute: false
+      include: ["*.ipynb"]
+  - mkdocstrings:
+      handlers:
+        python:
+          options:
+            docstring_style: google
+            show_source: false
+            members_order: source
+            heading_level: 2
+nav:
+  - Home: index.md
+  - Installation: installation.md
+  - Architecture: architecture.md
+  - The plant: plant.md
+  - Validation against OpenSim: validation.md
+  - Notebooks:
+      - Plant tour: notebooks/01_plant_tour.ipynb
+  - API reference: api.md

@@ -1,0 +1,150 @@
+"""The ``neuromotor`` command line. Degrees and millimetres here; SI inside.
+
+Every bad input exits with status 2 and one line on stderr naming the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+__all__ = ["main"]
+
+
+class CLIError(Exception):
+    """A user error: printed as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, not usage + message
+        raise CLIError(message)
+
+
+def _float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
+    return value
+
+
+def _excitation(text: str) -> tuple[str, float]:
+    name, sep, value = text.partition("=")
+    if not sep or not name:
+        raise argparse.ArgumentTypeError(f"expected NAME=VALUE, got {text!r}")
+    return name.strip(), _float(value)
+
+
+# ---------------------------------------------------------------------------- simulate
+def _add_simulate(sub) -> None:
+    p = sub.add_parser("simulate", help="one forward simulation from excitations to a CSV")
+    p.add_argument(
+        "--excitation",
+        action="append",
+        type=_excitation,
+        default=[],
+        metavar="NAME=VALUE",
+        help="constant excitation of one muscle in [0, 1] (repeatable; unnamed muscles get 0)",
+    )
+    p.add_argument("--excitations-csv", metavar="PATH", help="time-varying excitations CSV")
+    p.add_argument("--q0", nargs=2, type=_float, default=[40.0, 60.0], metavar=("SH_DEG", "EL_DEG"))
+    p.add_argument(
+        "--qd0", nargs=2, type=_float, default=[0.0, 0.0], metavar=("SH_DEGPS", "EL_DEGPS")
+    )
+    p.add_argument("--a0", type=_float, default=0.05, help="initial activation of every muscle")
+    p.add_argument("--duration", type=_float, default=0.3, help="simulated time, s")
+    p.add_argument("--dt", type=_float, default=1e-3, help="step, s")
+    p.add_argument("--report-every", type=_float, default=2e-3, help="output interval, s")
+    p.add_argument("--tendon", choices=["rigid", "compliant"], default="compliant")
+    p.add_argument(
+        "--integrator", choices=["semi-implicit-euler", "rk4"], default="semi-implicit-euler"
+    )
+    p.add_argument("--substeps", type=int, default=None, help="integrator steps per dt")
+    p.add_argument("--out", default="simulation.csv", metavar="PATH")
+    p.add_argument("--plot", metavar="PNG")
+    p.set_defaults(func=_run_simulate)
+
+
+def _run_simulate(args) -> None:
+    from .plant import RK4, Arm, CompliantTendon, RigidTendon, SemiImplicitEuler
+    from .simulation import (
+        constant_excitations,
+        read_excitations_csv,
+        simulate,
+        trajectory_table,
+        write_table_csv,
+    )
+    from .units import DEG
+
+    if args.excitation and args.excitations_csv:
+        raise CLIError("use either --excitation or --excitations-csv, not both")
+    if not args.dt > 0:
+        raise CLIError(f"--dt must be positive (s), got {args.dt}")
+    if not args.duration > 0:
+        raise CLIError(f"--duration must be positive (s), got {args.duration}")
+    if args.substeps is not None and args.substeps < 1:
+        raise CLIError(f"--substeps must be >= 1, got {args.substeps}")
+    tendon = CompliantTendon() if args.tendon == "compliant" else RigidTendon()
+    integrator = RK4() if args.integrator == "rk4" else SemiImplicitEuler()
+    substeps = args.substeps or 1
+    arm = Arm(tendon=tendon, integrator=integrator, dt=args.dt, substeps=substeps)
+    lo, hi = arm.skeleton.limits.lower_rad, arm.skeleton.limits.upper_rad
+    for j, (name, value) in enumerate(zip(("shoulder_elv", "elbow_flexion"), args.q0, strict=True)):
+        if not (lo[j] / DEG - 1e-9 <= value <= hi[j] / DEG + 1e-9):
+            raise CLIError(
+                f"--q0 {name} = {value} deg is outside the joint range "
+                f"[{lo[j] / DEG:g}, {hi[j] / DEG:g}] deg"
+            )
+    a_min = float(arm.muscles.minimum_activation.min())
+    if not (a_min <= args.a0 <= 1):
+        raise CLIError(f"--a0 must be in [{a_min:g}, 1], got {args.a0}")
+    try:
+        if args.excitations_csv:
+            schedule = read_excitations_csv(args.excitations_csv, arm.muscle_names)
+        else:
+            schedule = constant_excitations(arm, dict(args.excitation))
+        traj = simulate(
+            arm,
+            [v * DEG for v in args.q0],
+            [v * DEG for v in args.qd0],
+            args.a0,
+            schedule,
+            args.duration,
+        )
+        table = trajectory_table(traj, arm.muscle_names, args.report_every, args.dt)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    write_table_csv(table, args.out)
+    print(f"wrote {args.out} ({len(table['time_s'])} rows, tendon={args.tendon})")
+    if args.plot:
+        from .plotting import plot_simulation
+
+        plot_simulation(table, arm.muscle_names, args.plot)
+        print(f"wrote {args.plot}")
+
+
+# ---------------------------------------------------------------------------- main
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand."""
+    parser = _Parser(prog="neuromotor", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    _add_simulate(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``neuromotor`` command."""
+    try:
+        args = build_parser().parse_args(argv)
+        args.func(args)
+    except CLIError as exc:
+        print(f"neuromotor: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
