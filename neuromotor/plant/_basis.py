@@ -197,3 +197,88 @@ def fit_linear(
         b = np.concatenate([b, np.zeros((K, b.shape[1]))], 0)
     coef, *_ = np.linalg.lstsq(A, b, rcond=None)
     return coef[:, 0] if squeeze else coef
+
+
+# --------------------------------------------------------------------------- fast evaluation
+def chebyshev_to_monomial(degree: int) -> np.ndarray:
+    """(degree + 1, degree + 1) matrix A with ``T_i(s) = sum_p A[i, p] s^p``."""
+    A = np.zeros((degree + 1, degree + 1))
+    A[0, 0] = 1.0
+    if degree >= 1:
+        A[1, 1] = 1.0
+    for k in range(1, degree):
+        A[k + 1, 1:] = 2 * A[k, :-1]
+        A[k + 1] -= A[k - 1]
+    return A
+
+
+def monomial_coefficients(basis: ChebyshevBasis2D, coef: np.ndarray) -> np.ndarray:
+    """Coefficients of a fitted map in the tensor-product monomials of the scaled angles.
+
+    Args:
+        basis: the basis the coefficients were fitted in.
+        coef: (K,) or (K, M) coefficients of ``basis``'s features.
+
+    Returns:
+        (I, J, M) array ``C`` with ``f_m(q) = sum_ij C[i, j, m] s1^i s2^j``.
+    """
+    coef = np.asarray(coef, dtype=np.float64)
+    coef = coef[:, None] if coef.ndim == 1 else coef
+    I, J = basis.degree[0] + 1, basis.degree[1] + 1
+    dense = np.zeros((I, J, coef.shape[1]))
+    for k, (i, j) in enumerate(basis.terms):
+        dense[i, j] += coef[k]
+    A1, A2 = chebyshev_to_monomial(I - 1), chebyshev_to_monomial(J - 1)
+    return np.einsum("ijm,ip,jr->prm", dense, A1, A2)
+
+
+def powers(s: torch.Tensor, degree: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """``s^p`` and ``p s^(p-1)`` for p = 0..degree, shape (..., degree + 1), in two pow ops."""
+    p = torch.arange(degree + 1, dtype=s.dtype, device=s.device)
+    P = s.unsqueeze(-1) ** p
+    dP = p * s.unsqueeze(-1) ** (p - 1).clamp(min=0)
+    return P, dP
+
+
+def contract(
+    P1: torch.Tensor, dP1: torch.Tensor, P2: torch.Tensor, dP2: torch.Tensor, C: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``f = sum_ij C_ijm P1_i P2_j`` and its derivatives through ``dP1`` and ``dP2``.
+
+    Args:
+        P1, dP1: (..., I) factor features of the first variable and their derivatives.
+        P2, dP2: (..., J) factor features of the second variable and their derivatives.
+        C: (I, J, M) coefficients.
+
+    Returns:
+        f (..., M), df/dx1 (..., M), df/dx2 (..., M).
+    """
+    I, J, M = C.shape
+    flat = C.reshape(I, J * M)
+    A = (P1 @ flat).unflatten(-1, (J, M))  # (..., J, M)
+    dA = (dP1 @ flat).unflatten(-1, (J, M))
+    f = (A * P2.unsqueeze(-1)).sum(-2)
+    d2 = (A * dP2.unsqueeze(-1)).sum(-2)
+    d1 = (dA * P2.unsqueeze(-1)).sum(-2)
+    return f, d1, d2
+
+
+def evaluate_monomial(
+    basis: ChebyshevBasis2D, q: torch.Tensor, C: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A fitted map and its q-gradient from its monomial coefficients (a dozen tensor ops).
+
+    Args:
+        basis: the basis (gives the scaling of q).
+        q: (..., 2) joint angles, rad.
+        C: (I, J, M) from :func:`monomial_coefficients`, in q's dtype and device.
+
+    Returns:
+        f (..., M) and df/dq (..., M, 2), per rad.
+    """
+    s1 = (q[..., 0] - basis.center_rad[0]) / basis.half_width_rad[0]
+    s2 = (q[..., 1] - basis.center_rad[1]) / basis.half_width_rad[1]
+    P1, dP1 = powers(s1, C.shape[0] - 1)
+    P2, dP2 = powers(s2, C.shape[1] - 1)
+    f, d1, d2 = contract(P1, dP1, P2, dP2, C)
+    return f, torch.stack([d1 / basis.half_width_rad[0], d2 / basis.half_width_rad[1]], -1)

@@ -155,6 +155,7 @@ class Arm(nn.Module):
         self.geometry = MuscleGeometry() if geometry is None else geometry
         self.kinematics = HandKinematics() if kinematics is None else kinematics
         self.skeleton = Skeleton() if skeleton is None else skeleton
+        self._compiled = None
         if tuple(self.geometry.muscle_names) != tuple(self.muscles.names):
             raise ValueError(
                 f"geometry muscles {tuple(self.geometry.muscle_names)} do not match "
@@ -168,6 +169,58 @@ class Arm(nn.Module):
     @property
     def muscle_names(self) -> tuple[str, ...]:
         return tuple(self.muscles.names)
+
+    # ------------------------------------------------------------------ compilation
+    def compile(self, chunk_steps: int = 1, **compile_options) -> Arm:
+        """Use a ``torch.compile``'d step for ``rollout(..., record=False)``.
+
+        The step (or ``chunk_steps`` consecutive steps, unrolled) is compiled by TorchInductor
+        on first use, per batch size and dtype; that takes tens of seconds on a laptop CPU and
+        then removes most of eager mode's per-operation overhead. If compilation fails (no C++
+        compiler, unsupported backend) the arm falls back to eager mode with a warning.
+        Recorded rollouts always run eagerly.
+
+        Args:
+            chunk_steps: steps per compiled call (>= 1); more amortizes the call overhead at
+                small batch, at the price of a longer compilation.
+            compile_options: passed to ``torch.compile`` (e.g. ``mode="max-autotune"``).
+
+        Returns:
+            self.
+        """
+        if int(chunk_steps) != chunk_steps or chunk_steps < 1:
+            raise ValueError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
+        K = int(chunk_steps)
+
+        def chunk(q, qd, a, l_m, u):
+            s = ArmState(q, qd, a, l_m)
+            for k in range(K):
+                s = self._step(s, u[k])[0]
+            return s.q, s.qd, s.activation, s.fiber_length
+
+        self._compiled = (K, torch.compile(chunk, dynamic=False, **compile_options), chunk)
+        return self
+
+    def _compiled_rollout(self, state: ArmState, u: torch.Tensor) -> ArmState:
+        K, fast, eager = self._compiled
+        T = u.shape[0]
+        s = (state.q, state.qd, state.activation, state.fiber_length)
+        t = 0
+        while t + K <= T:
+            try:
+                s = fast(*s, u[t : t + K])
+            except Exception as exc:  # noqa: BLE001 - any compiler failure falls back
+                import warnings
+
+                warnings.warn(f"torch.compile failed ({exc!r}); running eagerly", stacklevel=2)
+                self._compiled = (K, eager, eager)
+                K, fast = K, eager
+                continue
+            t += K
+        state = ArmState(*s)
+        for k in range(t, T):  # the remainder, eagerly
+            state = self._step(state, u[k])[0]
+        return state
 
     # ------------------------------------------------------------------ states
     def rest_state(
@@ -312,6 +365,8 @@ class Arm(nn.Module):
             raise ValueError(f"excitations must be finite and in [0, 1], got values like {bad}")
         state = state0
         if not record:
+            if self._compiled is not None:
+                return self._compiled_rollout(state, u)
             for t in range(u.shape[0]):
                 state = self._step(state, u[t])[0]
             return state

@@ -35,7 +35,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ._basis import ChebyshevBasis2D, fit_linear
+from ._basis import ChebyshevBasis2D, evaluate_monomial, fit_linear, monomial_coefficients
 from .data import read_csv
 from .muscle import MUSCLE_NAMES
 
@@ -303,11 +303,61 @@ class MuscleGeometry(nn.Module):
         extra_coef = np.zeros((len(extras), len(names)))
         for e, (m, value) in enumerate(extra_rows):
             extra_coef[e, m] = value
+        # the extra features grouped by kind (steps first, then hinges) for one vectorized pass
+        order = [e for e in range(len(extras)) if isinstance(extras[e], _SmoothStep)]
+        order += [e for e in range(len(extras)) if isinstance(extras[e], _SoftHinge)]
+        extras = [extras[e] for e in order]
+        extra_coef = extra_coef[order] if order else extra_coef
+        steps = [e for e in extras if isinstance(e, _SmoothStep)]
+        hinges = [e for e in extras if isinstance(e, _SoftHinge)]
+        f64 = torch.float64
+        self._step_joints = [e.joint for e in steps]
+        self._hinge_joints = [e.joint for e in hinges]
+        for name, values in (
+            ("step_start_rad", [e.start_rad for e in steps]),
+            ("step_width_rad", [e.end_rad - e.start_rad for e in steps]),
+            ("hinge_knot_rad", [e.knot_rad for e in hinges]),
+            ("hinge_width_rad", [e.width_rad for e in hinges]),
+            ("hinge_power", [float(e.power) for e in hinges]),
+        ):
+            self.register_buffer(name, torch.tensor(values, dtype=f64))
+        joint = np.zeros((len(extras), 2))
+        for e, feature in enumerate(extras):
+            joint[e, feature.joint] = 1.0
+        # (E, 2) one-hot joint of each extra feature
+        self.register_buffer("extra_joint", torch.tensor(joint, dtype=f64))
         self._extras = tuple(extras)
         self._errors = {name: fitted[name][1] for name in names}
         # (K, M) polynomial and (E, M) extra-feature coefficients, m (per unit feature)
         self.register_buffer("coef", torch.tensor(coef, dtype=torch.float64))
         self.register_buffer("extra_coef", torch.tensor(extra_coef, dtype=torch.float64))
+        # the same polynomial part as (I, J, M) tensor-product monomial coefficients, for the
+        # fast evaluation path (identical values to rounding)
+        self.register_buffer(
+            "coef_monomial", torch.tensor(monomial_coefficients(self._basis, coef))
+        )
+
+    def _extra_values(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """All extra features at once: values (..., E) and derivatives along their joint."""
+        vals, ders = [], []
+        if self._step_joints:
+            j, width = self._step_joints, self.step_width_rad.to(q.dtype)
+            t = (q[..., j] - self.step_start_rad.to(q.dtype)) / width
+            # outside (1e-3, 1 - 1e-3) the step is flat to below 1e-400: the clamp loses nothing
+            tc = t.clamp(1e-3, 1.0 - 1e-3)
+            st = torch.sigmoid(1.0 / (1.0 - tc) - 1.0 / tc)
+            ds = st * (1.0 - st) * (1.0 / (1.0 - tc) ** 2 + 1.0 / tc**2) / width
+            inside = (t > 0.0) & (t < 1.0)
+            vals.append(torch.where(inside, st, (t >= 1.0).to(q.dtype)))
+            ders.append(torch.where(inside, ds, torch.zeros_like(ds)))
+        if self._hinge_joints:
+            j, w = self._hinge_joints, self.hinge_width_rad.to(q.dtype)
+            z = (q[..., j] - self.hinge_knot_rad.to(q.dtype)) / w
+            h = w * torch.nn.functional.softplus(z)
+            p = self.hinge_power.to(q.dtype)
+            vals.append(h**p)
+            ders.append(p * h ** (p - 1) * torch.sigmoid(z))
+        return torch.cat(vals, -1), torch.cat(ders, -1)
 
     @property
     def muscle_names(self) -> tuple[str, ...]:
@@ -340,17 +390,12 @@ class MuscleGeometry(nn.Module):
             ``tau = R^T F`` (eq. 5).
         """
         q = self._check(q)
-        phi, dphi = self._basis.features(q)
-        C = self.coef.to(q.dtype)
-        L = phi @ C
-        dL = torch.einsum("...kj,km->...mj", dphi, C)
+        L, dL = evaluate_monomial(self._basis, q, self.coef_monomial.to(q.dtype))
         if self._extras:
-            feats = [feature.torch(q) for feature in self._extras]
-            f = torch.stack([v for v, _ in feats], -1)
-            df = torch.stack([d for _, d in feats], -2)
+            f, df = self._extra_values(q)  # (..., E) and d/dq of their own joint, (..., E)
             Ce = self.extra_coef.to(q.dtype)
             L = L + f @ Ce
-            dL = dL + torch.einsum("...ej,em->...mj", df, Ce)
+            dL = dL + torch.einsum("...e,ej,em->...mj", df, self.extra_joint.to(q.dtype), Ce)
         return L, -dL  # eqs. (4)-(5): R = -dL/dq
 
     def length(self, q: torch.Tensor) -> torch.Tensor:

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ._basis import ChebyshevBasis2D, fit_linear
+from ._basis import ChebyshevBasis2D, evaluate_monomial, fit_linear, monomial_coefficients
 from .data import read_csv
 
 __all__ = ["HandKinematics", "KinematicsFit"]
@@ -123,6 +123,10 @@ class HandKinematics(nn.Module):
         q = _grid()[0]
         # (K, P, 2) coefficients of the points' (x, y), m
         self.register_buffer("coef", torch.tensor(coef, dtype=torch.float64))
+        # the hand's (x, y) as (I, J, 2) tensor-product monomial coefficients (fast path)
+        self.register_buffer(
+            "hand_coef_monomial", torch.tensor(monomial_coefficients(self._basis, coef[:, -1, :]))
+        )
         # joint ranges of the fit (the OpenSim grid): shoulder [0, 120] deg, elbow [0, 130] deg
         self.register_buffer("q_min", torch.tensor(q.min(0), dtype=torch.float64))
         self.register_buffer("q_max", torch.tensor(q.max(0), dtype=torch.float64))
@@ -180,15 +184,11 @@ class HandKinematics(nn.Module):
             J: (batch, 2, 2) ``J[..., i, j] = dp_i / dq_j``, m/rad.
         """
         q = self._check(q, "q")
-        phi, dphi = self._basis.features(q)
-        C = self.coef[:, -1, :].to(q.dtype)  # the hand is the last point
-        return phi @ C, torch.einsum("...kj,ki->...ij", dphi, C)
+        return evaluate_monomial(self._basis, q, self.hand_coef_monomial.to(q.dtype))
 
     def position(self, q: torch.Tensor) -> torch.Tensor:
         """Hand COM position (batch, 2), m, at joint angles q (batch, 2), rad."""
-        q = self._check(q, "q")
-        phi, _ = self._basis.features(q)
-        return phi @ self.coef[:, -1, :].to(q.dtype)
+        return self.position_and_jacobian(q)[0]
 
     def velocity(self, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
         """Hand velocity ``v = J qd``.

@@ -36,7 +36,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from ._basis import ChebyshevBasis2D, fit_linear
+from ._basis import ChebyshevBasis2D, chebyshev_to_monomial, contract, fit_linear, powers
 from .data import read_csv
 
 __all__ = ["JointLimits", "Skeleton"]
@@ -233,6 +233,12 @@ class Skeleton(nn.Module):
         coef, M22, floor = _fit()
         f64 = torch.float64
         self.register_buffer("coef", torch.tensor(coef, dtype=f64))  # (K, 3): M11, M12, V
+        # the same coefficients with the shoulder factor in monomials of s1: (I, H, 3), the
+        # fast evaluation path (H = 1 + 2 x harmonics elbow factors)
+        n_h = 1 + 2 * _Q2_HARMONICS
+        cheb = coef.reshape(_Q1_DEGREE + 1, n_h, 3)
+        mono = np.einsum("ihc,ip->phc", cheb, chebyshev_to_monomial(_Q1_DEGREE))
+        self.register_buffer("coef_monomial", torch.tensor(mono, dtype=f64))
         self.register_buffer("M22", torch.tensor(M22, dtype=f64))  # kg m^2
         self.register_buffer("schur_floor", torch.tensor(floor, dtype=f64))  # kg m^2
         self.limits = limits
@@ -244,10 +250,17 @@ class Skeleton(nn.Module):
     # ------------------------------------------------------------------ fitted terms
     def _terms(self, q: torch.Tensor):
         """M (b, 2, 2), dM/dq (b, 2, 2, 2), det M (b,), V (b,), G (b, 2) at q."""
-        coef, d, floor = (t.to(q) for t in (self.coef, self.M22, self.schur_floor))
-        phi, dphi = _BASIS.features(q)
-        val = phi @ coef  # (b, 3)
-        grad = torch.einsum("bkj,kc->bcj", dphi, coef)  # (b, 3, 2)
+        C, d, floor = (t.to(q) for t in (self.coef_monomial, self.M22, self.schur_floor))
+        # features T_i(s1) h_m(q2) evaluated as monomials in s1 times elbow harmonics
+        P1, dP1 = powers((q[:, 0] - _Q1_CENTRE_RAD) / _Q1_HALF_WIDTH_RAD, _Q1_DEGREE)
+        k = torch.arange(1, _Q2_HARMONICS + 1, dtype=q.dtype, device=q.device)
+        kq = q[:, 1:2] * k  # (b, harmonics)
+        c, s_ = torch.cos(kq), torch.sin(kq)
+        one, zero = torch.ones_like(q[:, 1:2]), torch.zeros_like(q[:, 1:2])
+        P2 = torch.cat([one, torch.stack([c, s_], -1).flatten(-2)], -1)
+        dP2 = torch.cat([zero, torch.stack([-k * s_, k * c], -1).flatten(-2)], -1)
+        val, g1, g2 = contract(P1, dP1, P2, dP2, C)  # (b, 3) each
+        grad = torch.stack([g1 / _Q1_HALF_WIDTH_RAD, g2], -1)  # (b, 3, 2)
         m11_fit, b, V = val.unbind(-1)
         db = grad[:, 1]
         # Schur complement s = M11 - b^2/d, kept positive by a floor that is the identity for

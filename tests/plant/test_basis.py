@@ -43,3 +43,20 @@ def test_total_degree_cap_and_bad_config():
     assert all(i + j <= 4 for i, j in capped.terms) and capped.size == 15
     with pytest.raises(ValueError, match="half_width"):
         ChebyshevBasis2D((2, 2), (0.0, 0.0), (0.0, 1.0))
+
+
+@pytest.mark.parametrize("cap", [None, 5])
+def test_monomial_evaluation_equals_chebyshev_features(cap):
+    from neuromotor.plant._basis import evaluate_monomial, monomial_coefficients
+
+    basis = ChebyshevBasis2D((6, 5), (1.0, 1.1), (1.1, 1.2), max_total_degree=cap)
+    coef = np.random.default_rng(1).normal(size=(basis.size, 3))
+    q = torch.tensor(_grid(), dtype=torch.float64)
+    phi, dphi = basis.features(q)
+    C = torch.tensor(monomial_coefficients(basis, coef))
+    f, df = evaluate_monomial(basis, q, C)
+    torch.testing.assert_close(f, phi @ torch.tensor(coef), rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(df, torch.einsum("bkj,km->bmj", dphi, torch.tensor(coef)), rtol=1e-9, atol=1e-9)
+    qg = q.clone().requires_grad_(True)
+    (g,) = torch.autograd.grad(evaluate_monomial(basis, qg, C)[0].sum(), qg)
+    torch.testing.assert_close(g, df.sum(1), rtol=1e-9, atol=1e-9)

@@ -1,0 +1,89 @@
+"""Evaluating a trained preparation network on arbitrary targets (Sec. IV-A-3, Fig. 6).
+
+``evaluate(checkpoint_dir, targets_file, out_json)`` rebuilds the run of a training checkpoint
+(same seed, so the same execution network), loads the learned weights, reads the targets
+(``CenterOutTask.read_targets_csv``: ``x_m,y_m`` in the task frame or ``angle_deg,radius_m``
+around the start), runs noise-free reaches and writes the final errors.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import torch
+
+from .training import CHECKPOINT, build, load_checkpoint, noise_free_evaluation
+
+__all__ = ["evaluate", "load_trained"]
+
+
+def load_trained(checkpoint_dir: str | Path):
+    """The ``training.Setup`` of a checkpoint with its learned weights loaded.
+
+    Raises:
+        ValueError: missing, corrupt or mismatched checkpoint.
+    """
+    config, ckpt = load_checkpoint(checkpoint_dir)
+    setup = build(config)
+    try:
+        setup.net.load_state_dict(ckpt["network"], strict=True)
+    except (RuntimeError, KeyError, TypeError) as exc:
+        raise ValueError(
+            f"weights in {str(Path(checkpoint_dir) / CHECKPOINT)!r} do not fit the network: {exc}"
+        ) from exc
+    return config, setup, ckpt
+
+
+def evaluate(
+    checkpoint_dir: str | Path,
+    targets_file: str | Path,
+    out_json: str | Path,
+    figure: str | Path | None = None,
+) -> dict:
+    """Noise-free reaches of the targets in ``targets_file`` by a trained network.
+
+    Args:
+        checkpoint_dir: a training run directory (holds ``checkpoint.pt``).
+        targets_file: CSV of targets (``x_m,y_m`` or ``angle_deg,radius_m``).
+        out_json: where the results are written (JSON).
+        figure: optional PNG of the reaches (Fig. 6).
+
+    Returns:
+        dict with ``targets_m``, ``final_error_mm`` per target, ``mean_error_mm``,
+        ``std_error_mm``, ``final_speed_mps``, ``loss`` (eq. 32, m^2), ``episodes`` trained and
+        ``seed``.
+    """
+    config, setup, ckpt = load_trained(checkpoint_dir)
+    targets = setup.task.read_targets_csv(targets_file, dtype=setup.net.J_p.dtype)
+    ev = noise_free_evaluation(setup, targets)
+    result = {
+        "checkpoint": str(Path(checkpoint_dir)),
+        "targets_file": str(Path(targets_file)),
+        "seed": config.seed,
+        "method": config.method,
+        "network": config.network,
+        "episodes": ckpt["loop"]["episodes"],
+        "targets_m": targets.tolist(),
+        "final_error_mm": ev["final_error_mm"],
+        "mean_error_mm": ev["mean_error_mm"],
+        "std_error_mm": ev["std_error_mm"],
+        "final_speed_mps": ev["final_speed_mps"],
+        "loss": ev["loss"],
+    }
+    out_json = Path(out_json)
+    out_json.parent.mkdir(parents=True, exist_ok=True)
+    out_json.write_text(json.dumps(result, indent=1))
+    if figure is not None:
+        from .figures_learning import plot_reaches, recorded_reaches
+
+        _, reach = recorded_reaches(setup, targets)
+        plot_reaches(
+            reach.trajectory.hand_position_m.numpy(),
+            targets.numpy(),
+            setup.task.start_hand(dtype=torch.float64).numpy(),
+            [str(i + 1) for i in range(len(targets))],
+            figure,
+            title=f"{len(targets)} targets, mean error {ev['mean_error_mm']:.2f} mm",
+        )
+    return result

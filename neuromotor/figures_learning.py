@@ -1,0 +1,209 @@
+"""Figures of motion learning: loss curves and final reaches (Fig. 4, Fig. 7), membrane
+potentials through preparation and execution (Fig. 5), and learner comparisons.
+
+Every ``plot_*`` function takes plain arrays and writes a PNG (matplotlib's Agg backend);
+``write_training_figures`` makes the figures of one training run from its objects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .plotting import plt, save
+
+__all__ = [
+    "plot_learning",
+    "plot_potentials",
+    "plot_reaches",
+    "plot_loss_comparison",
+    "recorded_reaches",
+    "write_training_figures",
+]
+
+_CM = 100.0  # m -> cm on the hand plots
+
+
+def plot_learning(
+    episodes: np.ndarray,
+    loss_per_target: np.ndarray,
+    hand_paths_m: np.ndarray,
+    targets_m: np.ndarray,
+    start_m: np.ndarray,
+    names: Sequence[str],
+    path: str | Path,
+    title: str = "",
+) -> None:
+    """Fig. 4: (a) noise-free loss per target against episodes; (b) the final hand paths.
+
+    Args:
+        episodes: (E,) episode counts of the evaluations.
+        loss_per_target: (E, K) loss eq. (32), m^2.
+        hand_paths_m: (T + 1, K, 2) hand positions of the final noise-free reaches, m.
+        targets_m: (K, 2) targets, m; start_m: (2,) the hand at S, m.
+        names: K target names.
+    """
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4.5))
+    colors = plt.cm.tab10(np.arange(len(names)) % 10)
+    for k, name in enumerate(names):
+        ax[0].semilogy(episodes, loss_per_target[:, k], color=colors[k], lw=1, label=name)
+    ax[0].semilogy(episodes, loss_per_target.mean(1), "k", lw=2, label="mean")
+    ax[0].set(xlabel="episode", ylabel="loss eq. (32) (m$^2$)", title="(a) noise-free loss")
+    ax[0].legend(fontsize=7, ncol=3)
+    _draw_reaches(ax[1], hand_paths_m, targets_m, start_m, names, colors)
+    ax[1].set_title("(b) final reaches")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    save(fig, str(path))
+
+
+def _draw_reaches(ax, hand_paths_m, targets_m, start_m, names, colors) -> None:
+    circle = np.linspace(0, 2 * np.pi, 200)
+    radius = float(np.linalg.norm(targets_m - start_m, axis=1).max())
+    ax.plot(
+        (start_m[0] + radius * np.cos(circle)) * _CM,
+        (start_m[1] + radius * np.sin(circle)) * _CM,
+        color="0.85",
+        lw=1,
+    )
+    for k, name in enumerate(names):
+        ax.plot(hand_paths_m[:, k, 0] * _CM, hand_paths_m[:, k, 1] * _CM, color=colors[k])
+        ax.plot(targets_m[k, 0] * _CM, targets_m[k, 1] * _CM, "o", mfc="none", color=colors[k])
+        ax.annotate(name, targets_m[k] * _CM, textcoords="offset points", xytext=(5, 5))
+    ax.plot(start_m[0] * _CM, start_m[1] * _CM, "ks")
+    ax.set(xlabel="x, anterior (cm)", ylabel="y, superior (cm)")
+    ax.set_aspect("equal", adjustable="datalim")
+
+
+def plot_reaches(
+    hand_paths_m: np.ndarray,
+    targets_m: np.ndarray,
+    start_m: np.ndarray,
+    names: Sequence[str],
+    path: str | Path,
+    title: str = "",
+) -> None:
+    """Hand paths of reaches to K targets (Fig. 6): paths (T + 1, K, 2), targets (K, 2), m."""
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    colors = plt.cm.viridis(np.linspace(0, 1, len(names)))
+    _draw_reaches(ax, hand_paths_m, targets_m, start_m, names, colors)
+    ax.set_title(title)
+    fig.tight_layout()
+    save(fig, str(path))
+
+
+def plot_potentials(
+    time_s: np.ndarray,
+    potentials: np.ndarray,
+    switch_s: float,
+    names: Sequence[str],
+    neurons: Sequence[int],
+    path: str | Path,
+) -> None:
+    """Fig. 5: membrane potentials of some neurons through preparation and execution.
+
+    Args:
+        time_s: (S,) time, s (0 at the start of the preparation).
+        potentials: (S, P, n) potentials of n neurons for P targets (x_p, then x_e).
+        switch_s: the time execution starts, s (a dashed line).
+        names: P target names; neurons: n neuron indices (legend).
+    """
+    P = potentials.shape[1]
+    fig, axes = plt.subplots(1, P, figsize=(3.3 * P, 3.4), sharey=True, squeeze=False)
+    for j, ax in enumerate(axes[0]):
+        for i, n in enumerate(neurons):
+            ax.plot(time_s, potentials[:, j, i], lw=1, label=f"#{n}")
+        ax.axvline(switch_s, color="k", ls="--", lw=0.8)
+        ax.set(xlabel="time (s)", title=f"target {names[j]}")
+    axes[0, 0].set_ylabel("membrane potential x")
+    axes[0, -1].legend(fontsize=6)
+    fig.tight_layout()
+    save(fig, str(path))
+
+
+def plot_loss_comparison(
+    runs: Mapping[str, Sequence[np.ndarray]],
+    path: str | Path,
+    x_label: str = "episode",
+    y_label: str = "mean noise-free loss (m$^2$)",
+) -> None:
+    """Loss curves of several learners (Fig. 7, BPTT vs node perturbation).
+
+    Args:
+        runs: label -> list (one per seed) of (E, 2) arrays ``[x, mean loss]`` (x: episodes or
+            seconds); each seed is drawn thin, the mean over seeds (on the common x grid of the
+            first seed, interpolated) thick.
+    """
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    for c, (label, curves) in enumerate(runs.items()):
+        color = plt.cm.tab10(c % 10)
+        for cv in curves:
+            cv = np.asarray(cv, dtype=float)
+            ax.semilogy(cv[:, 0], cv[:, 1], color=color, lw=0.7, alpha=0.5)
+        grid = np.asarray(curves[0], dtype=float)[:, 0]
+        mean = np.exp(
+            np.mean(
+                [
+                    np.interp(grid, np.asarray(cv)[:, 0], np.log(np.asarray(cv)[:, 1]))
+                    for cv in curves
+                ],
+                axis=0,
+            )
+        )
+        ax.semilogy(grid, mean, color=color, lw=2, label=f"{label} ({len(curves)} seeds)")
+    ax.set(xlabel=x_label, ylabel=y_label)
+    ax.legend()
+    fig.tight_layout()
+    save(fig, str(path))
+
+
+def recorded_reaches(setup, targets: torch.Tensor | None = None):
+    """Noise-free reaches with everything recorded.
+
+    Returns:
+        x_p: (P + 1, K, N) preparation potentials; reach: ``rollout.Reach`` (execution potentials
+        x_e (E + 1, K, N), excitations, the arm's trajectory).
+    """
+    targets = setup.targets if targets is None else targets
+    with torch.no_grad():
+        x_p = setup.net(setup.task.input(targets))
+        reach = setup.reacher.reach(x_p[-1])
+    return x_p, reach
+
+
+def write_training_figures(setup, loop: dict, out_dir: str | Path, n_neurons: int = 6) -> None:
+    """``fig4_learning.png`` and ``fig5_potentials.png`` of a training run."""
+    out_dir = Path(out_dir)
+    curve = loop["eval_curve"]
+    episodes = np.array([e["episode"] for e in curve])
+    losses = np.array([e["loss"] for e in curve])
+    x_p, reach = recorded_reaches(setup)
+    names = setup.task.target_names
+    plot_learning(
+        episodes,
+        losses,
+        reach.trajectory.hand_position_m.numpy(),
+        setup.targets.numpy(),
+        setup.task.start_hand(dtype=torch.float64).numpy(),
+        names,
+        out_dir / "fig4_learning.png",
+        title=f"final mean error {curve[-1]['mean_error_mm']:.2f} mm",
+    )
+    pick = [k for k, n in enumerate(names) if n in "ACEG"] or list(range(min(4, len(names))))
+    x = torch.cat([x_p, reach.x_e[1:]], dim=0)[:, pick].numpy()  # x_e[0] = x_p[-1]
+    spread = x_p[:, pick].std(dim=1).mean(0)  # neurons whose preparation differs most by target
+    neurons = torch.argsort(spread, descending=True)[:n_neurons].sort().values.tolist()
+    dt = setup.exec_net.dt_s
+    t = np.arange(x.shape[0]) * dt
+    plot_potentials(
+        t,
+        x[:, :, neurons],
+        (x_p.shape[0] - 1) * dt,
+        [names[k] for k in pick],
+        neurons,
+        out_dir / "fig5_potentials.png",
+    )

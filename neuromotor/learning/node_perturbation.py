@@ -1,0 +1,483 @@
+"""Node perturbation: reward-modulated learning of the preparation network (Sec. III-B).
+
+One episode is one reach of one target. Each preparation step the potentials get Gaussian noise
+``gamma_t ~ N(0, sigma^2)`` per neuron, eq. (12) (by default inside the ``dt / tau`` factor, see
+``neuromotor.networks``). The eligibility of an episode is
+
+``e_J = sum_t gamma_t r_{t-1}^T``, ``e_B = sum_t gamma_t u^T``, ``e_b = sum_t gamma_t``
+
+(eqs. 13, 15-17; ``u`` is constant over the preparation), the reward is ``R = -L`` (eq. 32) and
+the paper's update is ``dW = eta (R - R0) e`` (eqs. 15-17).
+
+Batching: ``sum_b w_b e_b`` over a batch of episodes with weights ``w_b`` is one matrix product
+over the stacked noise and rates, ``einsum('tbi,tbj->ij', gamma * w, r)``: no per-episode
+``N x N`` trace is ever formed (``eligibility``).
+
+Baselines ``R0``:
+
+- ``RunningBaseline`` (eq. 14): one running average per target,
+  ``R0_k <- alpha_trace R0_k + (1 - alpha_trace) R`` with ``alpha_trace = 0.33`` (Table I). The
+  update of an episode uses ``R0_k`` from before the episode (Miconi 2017); using the average
+  that already includes ``R`` would multiply every update by ``alpha_trace``, a factor absorbed in
+  ``eta``. A target's first episode initializes ``R0_k = R`` and gives no update. In a batch, every
+  draw of target k uses the same ``R0_k``, which then absorbs the draws' mean reward.
+- ``NoiseFreeBaseline``: ``R0_k`` is the reward of the noise-free reach of target k, run in the
+  same batch (8 more rollouts per update). This is the quantity eq. (14) approximates ("the
+  expected reward without noise"); it removes the reward's dependence on the current weights from
+  ``R - R0`` and doubles as the noise-free evaluation.
+
+Antithetic draws (option): noise comes in pairs ``+gamma, -gamma``; with the noise-free baseline
+the pair's ``R - R0`` terms of even order in gamma cancel in the estimate, which matters once the
+reach error is comparable to the spread the noise causes.
+
+Steps: with the eligibility scaled to the gradient's units,
+``g = -mean_b (R_b - R0_b) e_b * gain / (sigma^2 dt/tau)`` is an estimate of ``dL/dW`` (first
+order in sigma; ``gain`` = how gamma enters x_t, ``PreparationRNN.noise_gain``). ``PlainStep``
+applies the paper's rule ``dW = eta mean_b (R_b - R0_b) e_b`` (eqs. 15-17); ``AdamStep`` feeds
+``g`` to ``torch.optim.Adam``, whose per-parameter normalization makes the step size independent
+of the loss scale (the loss falls from ~0.05 m^2 to ~1e-6 m^2 over training, so a fixed ``eta``
+that works early is far too small late), and whose momentum averages the estimate's noise over
+about ``1 / (1 - beta1)`` updates. Either step is optionally clipped to a maximum norm (over
+``J_p, B_p, b_p`` together) so that a rare large reward fluctuation cannot inflate ``||J_p||``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from ..networks import PREPARATION_STEPS
+from ..rollout import Reacher
+
+__all__ = [
+    "RunningBaseline",
+    "NoiseFreeBaseline",
+    "PlainStep",
+    "AdamStep",
+    "NodePerturbationConfig",
+    "NodePerturbation",
+    "Eligibility",
+    "eligibility",
+    "perturbed_rollout",
+]
+
+_PARAMS = ("J_p", "B_p", "b_p")
+
+
+def _positive(name: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not (v > 0 and math.isfinite(v)):
+        raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    return float(v)
+
+
+def _positive_int(name: str, v) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+        raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    return v
+
+
+# ---------------------------------------------------------------------- options
+@dataclass(frozen=True)
+class RunningBaseline:
+    """Running-average baseline per target, eq. (14).
+
+    Attributes:
+        alpha_trace: filter factor of eq. (14), in [0, 1) (Table I: 0.33).
+    """
+
+    alpha_trace: float = 0.33
+
+    def __post_init__(self) -> None:
+        if isinstance(self.alpha_trace, bool) or not (0.0 <= self.alpha_trace < 1.0):
+            raise ValueError(f"alpha_trace must be in [0, 1), got {self.alpha_trace!r}")
+
+
+@dataclass(frozen=True)
+class NoiseFreeBaseline:
+    """``R0`` = reward of the noise-free reach of the same target, in the same batch."""
+
+
+@dataclass(frozen=True)
+class PlainStep:
+    """The paper's rule ``dW = eta (R - R0) e`` (eqs. 13, 15-17), averaged over the batch.
+
+    Attributes:
+        eta: learning rate at the start (units: 1 / (reward x eligibility); reward in m^2).
+        eta_final: learning rate at the end of the budget (geometric schedule), or None for a
+            constant eta.
+    """
+
+    eta: float = 0.02
+    eta_final: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive("eta", self.eta)
+        if self.eta_final is not None:
+            _positive("eta_final", self.eta_final)
+
+
+@dataclass(frozen=True)
+class AdamStep:
+    """Adam on the node-perturbation estimate of ``dL/dW`` (see the module docstring).
+
+    Attributes:
+        lr: Adam step size at the start (weights are dimensionless).
+        lr_final: step size at the end of the budget (geometric schedule), or None (constant).
+        beta1, beta2, eps: Adam's moment decay rates and denominator floor.
+    """
+
+    lr: float = 1e-3
+    lr_final: float | None = None
+    beta1: float = 0.9
+    beta2: float = 0.999
+    eps: float = 1e-8
+
+    def __post_init__(self) -> None:
+        _positive("lr", self.lr)
+        if self.lr_final is not None:
+            _positive("lr_final", self.lr_final)
+        for name in ("beta1", "beta2"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (0.0 <= v < 1.0):
+                raise ValueError(f"{name} must be in [0, 1), got {v!r}")
+        _positive("eps", self.eps)
+
+
+_BASELINES = (RunningBaseline, NoiseFreeBaseline)
+_STEPS = (PlainStep, AdamStep)
+
+
+@dataclass(frozen=True)
+class NodePerturbationConfig:
+    """Hyperparameters of node perturbation.
+
+    Attributes:
+        sigma: noise standard deviation at the start (Table I: 6, for eq. (12) as written; see
+            ``neuromotor.networks`` for where the noise enters).
+        sigma_final: noise at the end of the budget (geometric schedule), or None (constant).
+        baseline: ``NoiseFreeBaseline()`` or ``RunningBaseline(alpha_trace)``.
+        step: ``AdamStep(...)`` or ``PlainStep(eta)``.
+        noise_draws: K, noisy episodes per target per update (batched mode).
+        sequential: the paper's mode: one episode (targets in turn A, B, ...), one update; needs
+            ``RunningBaseline`` and ignores ``noise_draws`` and ``antithetic``.
+        antithetic: draw noise in ``+gamma, -gamma`` pairs (``noise_draws`` must be even).
+        max_step_norm: clip each update of ``(J_p, B_p, b_p)`` to this norm, or None.
+    """
+
+    sigma: float = 1.0
+    sigma_final: float | None = None
+    baseline: RunningBaseline | NoiseFreeBaseline = NoiseFreeBaseline()
+    step: PlainStep | AdamStep = AdamStep()
+    noise_draws: int = 8
+    sequential: bool = False
+    antithetic: bool = False
+    max_step_norm: float | None = None
+
+    def __post_init__(self) -> None:
+        _positive("sigma", self.sigma)
+        if self.sigma_final is not None:
+            _positive("sigma_final", self.sigma_final)
+        if not isinstance(self.baseline, _BASELINES):
+            raise ValueError(
+                f"baseline must be NoiseFreeBaseline() or RunningBaseline(...), got "
+                f"{self.baseline!r}"
+            )
+        if not isinstance(self.step, _STEPS):
+            raise ValueError(f"step must be AdamStep(...) or PlainStep(...), got {self.step!r}")
+        _positive_int("noise_draws", self.noise_draws)
+        if not isinstance(self.sequential, bool) or not isinstance(self.antithetic, bool):
+            raise ValueError("sequential and antithetic must be booleans")
+        if self.sequential and not isinstance(self.baseline, RunningBaseline):
+            raise ValueError(
+                "sequential mode (one episode, one update) needs RunningBaseline: the noise-free "
+                "baseline is a second rollout per episode"
+            )
+        if self.antithetic and not self.sequential and self.noise_draws % 2:
+            raise ValueError(f"antithetic draws need an even noise_draws, got {self.noise_draws}")
+        if self.max_step_norm is not None:
+            _positive("max_step_norm", self.max_step_norm)
+
+    def sigma_at(self, progress: float) -> float:
+        """Noise std at ``progress`` in [0, 1] of the budget (geometric interpolation)."""
+        return _geometric(self.sigma, self.sigma_final, progress)
+
+
+def _geometric(start: float, final: float | None, progress: float) -> float:
+    if final is None:
+        return start
+    p = min(max(float(progress), 0.0), 1.0)
+    return start * (final / start) ** p
+
+
+# ---------------------------------------------------------------------- the estimate
+@dataclass(frozen=True)
+class Eligibility:
+    """Weighted sums of eligibilities over a batch: ``sum_b w_b e_b`` (eqs. 13, 15-17).
+
+    Attributes:
+        J_p: (N, N) ``sum_b w_b sum_t gamma_t r_{t-1}^T``.
+        B_p: (N, M) ``sum_b w_b sum_t gamma_t u^T``.
+        b_p: (N,) ``sum_b w_b sum_t gamma_t``.
+    """
+
+    J_p: torch.Tensor
+    B_p: torch.Tensor
+    b_p: torch.Tensor
+
+    def as_dict(self) -> dict[str, torch.Tensor]:
+        return {"J_p": self.J_p, "B_p": self.B_p, "b_p": self.b_p}
+
+
+def eligibility(
+    noise: torch.Tensor, x_p: torch.Tensor, u: torch.Tensor, weights: torch.Tensor
+) -> Eligibility:
+    """``sum_b w_b e_b`` for a batch of episodes, each sum one matrix product.
+
+    Args:
+        noise: (T, batch, N) node noise gamma_t, t = 1..T.
+        x_p: (T + 1, batch, N) preparation potentials, ``x_p[0] = 0`` (``PreparationRNN.forward``).
+        u: (batch, M) preparation inputs (constant over the preparation).
+        weights: (batch,) per-episode weights w_b, e.g. ``(R_b - R0_b) / batch``.
+
+    Returns:
+        ``Eligibility`` of shapes (N, N), (N, M), (N,).
+    """
+    T, B, N = noise.shape
+    if x_p.shape != (T + 1, B, N):
+        raise ValueError(f"x_p must have shape {(T + 1, B, N)} for noise {tuple(noise.shape)}")
+    if u.ndim != 2 or u.shape[0] != B or weights.shape != (B,):
+        raise ValueError(
+            f"u must be ({B}, M) and weights ({B},), got {tuple(u.shape)}, {tuple(weights.shape)}"
+        )
+    r_prev = torch.tanh(x_p[:-1])  # r_{t-1}, eq. (8)
+    wg = noise * weights[None, :, None]
+    e_J = torch.einsum("tbi,tbj->ij", wg, r_prev)  # eq. (15), one (N, T B) x (T B, N) product
+    g_sum = wg.sum(0)  # (B, N): w_b sum_t gamma_t
+    return Eligibility(J_p=e_J, B_p=g_sum.T @ u, b_p=g_sum.sum(0))  # eqs. (16), (17)
+
+
+def perturbed_rollout(
+    reacher: Reacher, prep_net: nn.Module, targets: torch.Tensor, noise: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Noisy preparation, then the reach; no gradients.
+
+    Args:
+        reacher: task + execution network + arm.
+        prep_net: a ``PreparationRNN`` or ``OneRNN`` (perturbed during preparation only).
+        targets: (batch, 2) targets, m.
+        noise: (T, batch, N) node noise (zeros give the noise-free reach exactly).
+
+    Returns:
+        loss: (batch,) eq. (32), m^2; x_p: (T + 1, batch, N) potentials; u: (batch, M) inputs.
+    """
+    with torch.no_grad():
+        u = reacher.task.input(targets)
+        x_p = prep_net(u, noise)
+        loss = reacher.loss_from_initial_states(x_p[-1], targets)
+    return loss, x_p, u
+
+
+# ---------------------------------------------------------------------- the learner
+class NodePerturbation:
+    """The node-perturbation learner: noise, rollouts, baseline and updates of ``prep_net``.
+
+    All randomness comes from ``generator`` (its state is part of ``state_dict``).
+
+    Args:
+        config: the hyperparameters.
+        prep_net: ``PreparationRNN`` or ``OneRNN``; its ``J_p``, ``B_p``, ``b_p`` are updated.
+        reacher: the task, the execution network (``prep_net`` itself for a ``OneRNN``) and the arm.
+        targets: (n_targets, 2) the training targets, m (A-H).
+        generator: the noise generator (CPU).
+        preparation_steps: preparation updates per episode (101: t1 = 0.1 s).
+    """
+
+    def __init__(
+        self,
+        config: NodePerturbationConfig,
+        prep_net: nn.Module,
+        reacher: Reacher,
+        targets: torch.Tensor,
+        generator: torch.Generator,
+        preparation_steps: int = PREPARATION_STEPS,
+    ) -> None:
+        if not isinstance(config, NodePerturbationConfig):
+            raise ValueError(f"config must be a NodePerturbationConfig, got {type(config)}")
+        if not torch.is_tensor(targets) or targets.ndim != 2 or targets.shape[1] != 2:
+            raise ValueError("targets must be a (n_targets, 2) tensor, m")
+        self.config = config
+        self.net = prep_net
+        self.reacher = reacher
+        self.targets = targets.to(prep_net.J_p.dtype)
+        self.generator = generator
+        self.preparation_steps = _positive_int("preparation_steps", preparation_steps)
+        self.params = [getattr(prep_net, name) for name in _PARAMS]
+        n = targets.shape[0]
+        ref = prep_net.J_p
+        self.R0 = torch.zeros(n, dtype=ref.dtype)  # RunningBaseline state, eq. (14)
+        self.R0_set = torch.zeros(n, dtype=torch.bool)
+        self.next_target = 0  # sequential mode: targets in turn
+        self.optimizer = None
+        if isinstance(config.step, AdamStep):
+            s = config.step
+            self.optimizer = torch.optim.Adam(
+                self.params, lr=s.lr, betas=(s.beta1, s.beta2), eps=s.eps
+            )
+
+    @property
+    def episodes_per_update(self) -> int:
+        """Rollouts per update (noise-free baseline rollouts included)."""
+        c = self.config
+        if c.sequential:
+            return 1
+        n = self.targets.shape[0]
+        return n * c.noise_draws + (n if isinstance(c.baseline, NoiseFreeBaseline) else 0)
+
+    def _draw(self, T: int, B: int, sigma: float) -> torch.Tensor:
+        ref = self.net.J_p
+        shape = (T, B, self.net.n_neurons)
+        g = torch.randn(shape, generator=self.generator, dtype=ref.dtype)
+        return (g * sigma).to(ref.device)
+
+    def step(self, progress: float) -> dict:
+        """One update. ``progress`` in [0, 1] is the fraction of the budget spent (schedules).
+
+        Returns:
+            dict with ``episodes`` (rollouts used), ``loss`` (mean loss of the noisy episodes,
+            m^2), ``noise_free_loss`` ((n_targets,) tensor or None), ``sigma``, ``step_norm``.
+        """
+        c = self.config
+        sigma = c.sigma_at(progress)
+        n = self.targets.shape[0]
+        T = self.preparation_steps
+        if c.sequential:
+            idx = torch.tensor([self.next_target])
+            self.next_target = (self.next_target + 1) % n
+            noise = self._draw(T, 1, sigma)
+            n_noisy = 1
+        else:
+            K = c.noise_draws
+            idx = torch.arange(n).repeat(K)  # draw-major: b = k n + target
+            if c.antithetic:
+                half = self._draw(T, n * K // 2, sigma)
+                noise = torch.cat([half, -half], dim=1)
+            else:
+                noise = self._draw(T, n * K, sigma)
+            n_noisy = n * K
+            if isinstance(c.baseline, NoiseFreeBaseline):
+                idx = torch.cat([idx, torch.arange(n)])
+                noise = torch.cat([noise, noise.new_zeros(T, n, noise.shape[2])], dim=1)
+        targets = self.targets[idx]
+        loss, x_p, u = perturbed_rollout(self.reacher, self.net, targets, noise)
+        if not torch.isfinite(loss).all():
+            raise FloatingPointError("non-finite loss in a node-perturbation rollout")
+        R = -loss  # eq. (32): L = -R
+        noise_free = None
+        if isinstance(c.baseline, NoiseFreeBaseline):
+            noise_free = loss[n_noisy:]
+            R0 = -noise_free[idx[:n_noisy]]
+            valid = torch.ones(n_noisy, dtype=torch.bool)
+        else:
+            tgt = idx[:n_noisy]
+            R0, valid = self.R0[tgt].clone(), self.R0_set[tgt].clone()
+            self._update_running(tgt, R[:n_noisy].detach())
+        adv = torch.where(valid, R[:n_noisy] - R0, torch.zeros_like(R0))  # R - R0, eq. (13)
+        w = torch.zeros_like(R)
+        w[:n_noisy] = adv / n_noisy
+        e = eligibility(noise, x_p, u, w)  # mean_b (R_b - R0_b) e_b
+        step_norm = self._apply(e, sigma, progress)
+        return {
+            "episodes": len(idx),
+            "loss": float(loss[:n_noisy].mean()),
+            "noise_free_loss": noise_free,
+            "sigma": sigma,
+            "step_norm": step_norm,
+        }
+
+    def _update_running(self, tgt: torch.Tensor, R: torch.Tensor) -> None:
+        a = self.config.baseline.alpha_trace
+        n = self.targets.shape[0]
+        sums = torch.zeros(n, dtype=R.dtype).index_add_(0, tgt, R)
+        counts = torch.zeros(n, dtype=R.dtype).index_add_(0, tgt, torch.ones_like(R))
+        seen = counts > 0
+        mean = sums / counts.clamp(min=1)
+        new = torch.where(self.R0_set, a * self.R0 + (1 - a) * mean, mean)  # eq. (14)
+        self.R0 = torch.where(seen, new, self.R0)
+        self.R0_set = self.R0_set | seen
+
+    def _apply(self, e: Eligibility, sigma: float, progress: float) -> float:
+        c = self.config
+        ed = e.as_dict()
+        with torch.no_grad():
+            if isinstance(c.step, PlainStep):
+                eta = _geometric(c.step.eta, c.step.eta_final, progress)
+                deltas = [eta * ed[name] for name in _PARAMS]  # eqs. (15)-(17)
+                norm = _norm(deltas)
+                scale = _clip_scale(norm, c.max_step_norm)
+                for p, d in zip(self.params, deltas, strict=True):
+                    p.add_(d, alpha=scale)
+                return norm * scale
+            # Adam on g = -mean (R - R0) e * gain / (sigma^2 dt/tau), an estimate of dL/dW
+            to_grad = -self.net.noise_gain / (sigma**2 * self.net.alpha)
+            before = [p.detach().clone() for p in self.params]
+            for p, name in zip(self.params, _PARAMS, strict=True):
+                p.grad = ed[name] * to_grad
+            lr = _geometric(c.step.lr, c.step.lr_final, progress)
+            for group in self.optimizer.param_groups:
+                group["lr"] = lr
+            self.optimizer.step()
+            self.optimizer.zero_grad(set_to_none=True)
+            deltas = [p - b for p, b in zip(self.params, before, strict=True)]
+            norm = _norm(deltas)
+            scale = _clip_scale(norm, c.max_step_norm)
+            if scale < 1.0:
+                for p, b, d in zip(self.params, before, deltas, strict=True):
+                    p.copy_(b + scale * d)
+            return norm * scale
+
+    # ------------------------------------------------------------------ checkpoint state
+    def state_dict(self) -> dict:
+        """Baseline, optimizer, target counter and generator state (not the weights)."""
+        return {
+            "R0": self.R0.clone(),
+            "R0_set": self.R0_set.clone(),
+            "next_target": self.next_target,
+            "optimizer": None
+            if self.optimizer is None
+            else copy.deepcopy(self.optimizer.state_dict()),
+            "generator": self.generator.get_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore ``state_dict()``; raises ValueError if it does not fit this learner."""
+        try:
+            R0, R0_set = state["R0"], state["R0_set"]
+            if R0.shape != self.R0.shape or R0_set.shape != self.R0_set.shape:
+                raise ValueError(
+                    f"baseline state for {tuple(R0.shape)} targets, learner has "
+                    f"{tuple(self.R0.shape)}"
+                )
+            if (state["optimizer"] is None) != (self.optimizer is None):
+                raise ValueError("optimizer state does not match the step rule")
+            self.R0 = R0.to(self.R0.dtype).clone()
+            self.R0_set = R0_set.to(torch.bool).clone()
+            self.next_target = int(state["next_target"])
+            if self.optimizer is not None:
+                self.optimizer.load_state_dict(state["optimizer"])
+            self.generator.set_state(state["generator"])
+        except (KeyError, TypeError, RuntimeError, AttributeError) as exc:
+            raise ValueError(f"node-perturbation state does not fit this learner: {exc}") from exc
+
+
+def _norm(tensors) -> float:
+    return float(torch.sqrt(sum((t.double() ** 2).sum() for t in tensors)))
+
+
+def _clip_scale(norm: float, max_norm: float | None) -> float:
+    if max_norm is None or norm <= max_norm or norm == 0.0:
+        return 1.0
+    return max_norm / norm

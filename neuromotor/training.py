@@ -1,0 +1,558 @@
+"""Training the preparation network: configuration, the loop, checkpoints, metrics and figures.
+
+``train(config, out_dir)`` builds the plant, the task (targets A-H), the execution network
+(``ExecutionRNN(config.exec_init, generator=config.seed)``, the network that ``exec-floor --seed``
+measures) and the preparation network, then runs the learner (node perturbation or BPTT) until
+``config.episodes`` episodes are spent. One episode is one rollout of one target, noise-free
+baseline rollouts included; the noise-free evaluations every ``eval_every`` episodes are not
+counted (they do not feed the learner).
+
+Files in ``out_dir``: ``checkpoint.pt`` (weights, learner state: optimizer, baselines and the noise
+generator, the configuration, the episode counter and the curves), ``metrics.json``,
+``fig4_learning.png`` (loss curves and the final reaches, Fig. 4) and ``fig5_potentials.png``
+(membrane potentials through preparation and execution for targets A, C, E, G, Fig. 5).
+
+Determinism and resuming: all randomness is drawn from the learner's ``torch.Generator`` (saved
+in the checkpoint) and schedules depend only on the episode counter, so a run interrupted (SIGINT
+or SIGTERM: the checkpoint is written after the current update, then ``TrainingInterrupted`` is
+raised) and resumed with ``train(config, out_dir, resume=True)`` ends with the same weights, bit
+for bit, as an uninterrupted run on the same machine and thread count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from .learning.bptt import BPTT, BPTTConfig
+from .learning.node_perturbation import (
+    AdamStep,
+    NodePerturbation,
+    NodePerturbationConfig,
+    NoiseFreeBaseline,
+    PlainStep,
+    RunningBaseline,
+)
+from .networks import ExecutionInit, ExecutionRNN, OneRNN, PreparationInit, PreparationRNN
+from .plant.arm import Arm
+from .plant.muscle import CompliantTendon, RigidTendon
+from .rollout import Reacher
+from .task import CenterOutTask
+
+__all__ = [
+    "TrainingConfig",
+    "TrainingInterrupted",
+    "Setup",
+    "build",
+    "train",
+    "load_checkpoint",
+    "load_config",
+    "noise_free_evaluation",
+]
+
+CHECKPOINT = "checkpoint.pt"
+METRICS = "metrics.json"
+_FORMAT = "neuromotor-train-1"
+NETWORKS = ("two-rnn", "one-rnn")
+_CONFIG_TYPES = {
+    c.__name__: c
+    for c in (
+        NodePerturbationConfig,
+        BPTTConfig,
+        AdamStep,
+        PlainStep,
+        NoiseFreeBaseline,
+        RunningBaseline,
+        ExecutionInit,
+        PreparationInit,
+    )
+}
+
+
+def _int(name: str, v, minimum: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {v!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    """Everything a training run depends on (serialized to JSON in the checkpoint and metrics).
+
+    Attributes:
+        learner: ``NodePerturbationConfig(...)`` or ``BPTTConfig(...)``.
+        network: ``"two-rnn"`` (preparation + fixed execution network) or ``"one-rnn"``
+            (``OneRNN``: one recurrent matrix for both stages, Sec. IV-A-4).
+        seed: seeds the execution network (``generator=seed``), the preparation network and the
+            learner's noise (independent streams derived from the seed).
+        episodes: budget, rollouts of one target each.
+        eval_every: episodes between noise-free evaluations of the 8 targets.
+        checkpoint_every: episodes between checkpoints (None: only at the end and on a signal).
+        stop_at_error_mm: stop early once a noise-free evaluation has a mean error at or below
+            this, mm (None: spend the whole budget).
+        exec_init: execution-network initialization (``ExecutionInit.default()`` when the config
+            is made, recorded by value).
+        prep_init: preparation-network initialization (Table I).
+        noise_in_drive: node noise inside the dt/tau factor (True) or eq. (12) as written.
+        compliant_tendon: plant with compliant tendons (slower) instead of rigid ones.
+    """
+
+    learner: NodePerturbationConfig | BPTTConfig = field(default_factory=NodePerturbationConfig)
+    network: str = "two-rnn"
+    seed: int = 0
+    episodes: int = 200_000
+    eval_every: int = 4_000
+    checkpoint_every: int | None = 20_000
+    stop_at_error_mm: float | None = None
+    exec_init: ExecutionInit = field(default_factory=ExecutionInit.default)
+    prep_init: PreparationInit = field(default_factory=PreparationInit)
+    noise_in_drive: bool = True
+    compliant_tendon: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.learner, NodePerturbationConfig | BPTTConfig):
+            raise ValueError(
+                f"learner must be a NodePerturbationConfig or BPTTConfig, got {self.learner!r}"
+            )
+        if self.network not in NETWORKS:
+            raise ValueError(f"network must be one of {NETWORKS}, got {self.network!r}")
+        _int("seed", self.seed, 0)
+        _int("episodes", self.episodes, 1)
+        _int("eval_every", self.eval_every, 1)
+        if self.checkpoint_every is not None:
+            _int("checkpoint_every", self.checkpoint_every, 1)
+        if self.stop_at_error_mm is not None and not (self.stop_at_error_mm > 0):
+            raise ValueError(f"stop_at_error_mm must be positive, got {self.stop_at_error_mm!r}")
+        if not isinstance(self.exec_init, ExecutionInit):
+            raise ValueError(f"exec_init must be an ExecutionInit, got {self.exec_init!r}")
+        if not isinstance(self.prep_init, PreparationInit):
+            raise ValueError(f"prep_init must be a PreparationInit, got {self.prep_init!r}")
+        for name in ("noise_in_drive", "compliant_tendon"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+
+    @property
+    def method(self) -> str:
+        """``"node-perturbation"`` or ``"bptt"``."""
+        return "bptt" if isinstance(self.learner, BPTTConfig) else "node-perturbation"
+
+    @classmethod
+    def make(
+        cls, method: str = "node-perturbation", network: str = "two-rnn", **changes
+    ) -> TrainingConfig:
+        """The default configuration of ``method`` (``"node-perturbation"`` or ``"bptt"``)."""
+        if method == "node-perturbation":
+            learner = NodePerturbationConfig()
+        elif method == "bptt":
+            learner = BPTTConfig()
+        else:
+            raise ValueError(f"method must be 'node-perturbation' or 'bptt', got {method!r}")
+        return cls(learner=changes.pop("learner", learner), network=network, **changes)
+
+    def to_dict(self) -> dict:
+        """JSON-ready dict; nested option objects carry their class name under ``"type"``."""
+        return _encode(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> TrainingConfig:
+        """Inverse of ``to_dict``; raises ValueError for unknown types or fields."""
+        if not isinstance(d, dict):
+            raise ValueError(f"a training config must be a dict, got {type(d).__name__}")
+        d = dict(d)
+        if d.pop("type", cls.__name__) != cls.__name__:
+            raise ValueError("not a TrainingConfig")
+        return _decode_fields(cls, d)
+
+
+def _encode(obj):
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        out = {"type": type(obj).__name__}
+        for f in dataclasses.fields(obj):
+            out[f.name] = _encode(getattr(obj, f.name))
+        return out
+    if isinstance(obj, tuple | list):
+        return [_encode(v) for v in obj]
+    return obj
+
+
+def _decode(v):
+    if isinstance(v, dict) and "type" in v:
+        d = dict(v)
+        name = d.pop("type")
+        if name not in _CONFIG_TYPES:
+            raise ValueError(f"unknown option type {name!r}; allowed are {sorted(_CONFIG_TYPES)}")
+        return _decode_fields(_CONFIG_TYPES[name], d)
+    return v
+
+
+def _decode_fields(cls, d: dict):
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(d) - names
+    if unknown:
+        raise ValueError(
+            f"unknown {cls.__name__} fields {sorted(unknown)}; allowed {sorted(names)}"
+        )
+    try:
+        return cls(**{k: _decode(v) for k, v in d.items()})
+    except TypeError as exc:
+        raise ValueError(f"bad {cls.__name__} fields: {exc}") from exc
+
+
+class TrainingInterrupted(Exception):
+    """Raised by ``train`` after a SIGINT/SIGTERM, once the checkpoint is written.
+
+    Attributes:
+        out_dir: the run directory (resume with ``train(config, out_dir, resume=True)``).
+        episodes: episodes done so far.
+        signum: the signal received.
+    """
+
+    def __init__(self, out_dir: Path, episodes: int, signum: int) -> None:
+        super().__init__(
+            f"interrupted by signal {signum} after {episodes} episodes; checkpoint in "
+            f"{out_dir / CHECKPOINT} (resume to continue)"
+        )
+        self.out_dir, self.episodes, self.signum = out_dir, episodes, signum
+
+
+# ---------------------------------------------------------------------- building a run
+@dataclass
+class Setup:
+    """The objects of a run: ``net`` is learned (a ``PreparationRNN`` or a ``OneRNN``)."""
+
+    arm: Arm
+    task: CenterOutTask
+    exec_net: nn.Module
+    net: nn.Module
+    reacher: Reacher
+    targets: torch.Tensor
+
+
+def _stream_seed(seed: int, stream: int) -> int:
+    return int(np.random.SeedSequence([seed, stream]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def build(config: TrainingConfig) -> Setup:
+    """Plant, task, networks (initialized from the seed) and the reacher of a configuration."""
+    arm = Arm(tendon=CompliantTendon() if config.compliant_tendon else RigidTendon())
+    task = CenterOutTask(arm.kinematics)
+    exec_net = ExecutionRNN(config.exec_init, generator=config.seed)
+    prep = PreparationRNN(
+        config.prep_init,
+        generator=_stream_seed(config.seed, 1),
+        noise_in_drive=config.noise_in_drive,
+    )
+    if config.network == "one-rnn":
+        net = OneRNN.from_networks(prep, exec_net)
+        reacher = Reacher(task, net, arm)
+    else:
+        net = prep
+        reacher = Reacher(task, exec_net, arm)
+    return Setup(arm, task, exec_net, net, reacher, task.targets())
+
+
+def _learner(config: TrainingConfig, s: Setup):
+    if isinstance(config.learner, BPTTConfig):
+        return BPTT(config.learner, s.net, s.reacher, s.targets)
+    gen = torch.Generator().manual_seed(_stream_seed(config.seed, 2))
+    return NodePerturbation(config.learner, s.net, s.reacher, s.targets, gen)
+
+
+def noise_free_evaluation(s: Setup, targets: torch.Tensor | None = None) -> dict:
+    """Noise-free reaches of ``targets`` (default A-H): losses, errors (mm), speeds, norms."""
+    targets = s.targets if targets is None else targets.to(s.net.J_p.dtype)
+    with torch.no_grad():
+        x0 = s.net.final_state(s.task.input(targets))
+        p, v = s.reacher.final_hand(x0)
+        loss = s.task.loss(p, v, targets)
+    err = s.task.final_error_mm(p, targets)
+    return {
+        "loss": loss.tolist(),
+        "final_error_mm": err.tolist(),
+        "final_speed_mps": v.norm(dim=-1).tolist(),
+        "mean_loss": float(loss.mean()),
+        "mean_error_mm": float(err.mean()),
+        "std_error_mm": float(err.std(unbiased=False)),
+        "x0_mean_norm": float(x0.norm(dim=-1).mean()),
+    }
+
+
+def _norms(net: nn.Module) -> dict:
+    with torch.no_grad():
+        return {
+            "J_p_fro": float(net.J_p.norm()),
+            "B_p_fro": float(net.B_p.norm()),
+            "b_p_norm": float(net.b_p.norm()),
+        }
+
+
+# ---------------------------------------------------------------------- checkpoints
+def load_checkpoint(out_dir: str | Path) -> tuple[TrainingConfig, dict]:
+    """(config, raw checkpoint dict) from ``out_dir/checkpoint.pt``; ValueError if unusable."""
+    path = Path(out_dir) / CHECKPOINT
+    if not path.is_file():
+        raise ValueError(f"no checkpoint at {str(path)!r}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
+        raise ValueError(f"checkpoint {str(path)!r} is corrupt or unreadable: {exc}") from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != _FORMAT:
+        raise ValueError(f"{str(path)!r} is not a neuromotor training checkpoint ({_FORMAT})")
+    for key in ("config", "network", "learner", "loop"):
+        if key not in ckpt:
+            raise ValueError(f"checkpoint {str(path)!r} lacks {key!r}")
+    return TrainingConfig.from_dict(ckpt["config"]), ckpt
+
+
+def load_config(out_dir: str | Path) -> TrainingConfig:
+    """The configuration stored in ``out_dir/checkpoint.pt`` (for ``--resume DIR``)."""
+    return load_checkpoint(out_dir)[0]
+
+
+def _restore(ckpt: dict, s: Setup, learner, path: Path) -> dict:
+    try:
+        s.net.load_state_dict(ckpt["network"], strict=True)
+    except (RuntimeError, KeyError, TypeError) as exc:
+        raise ValueError(f"checkpoint {str(path)!r} weights do not fit the network: {exc}") from exc
+    learner.load_state_dict(ckpt["learner"])
+    return ckpt["loop"]
+
+
+def _save(out_dir: Path, config: TrainingConfig, s: Setup, learner, loop: dict) -> None:
+    ckpt = {
+        "format": _FORMAT,
+        "config": config.to_dict(),
+        "network": s.net.state_dict(),
+        "learner": learner.state_dict(),
+        "loop": loop,
+    }
+    tmp = out_dir / (CHECKPOINT + ".tmp")
+    torch.save(ckpt, tmp)
+    os.replace(tmp, out_dir / CHECKPOINT)
+
+
+def _config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        va, vb = a.get(k), b.get(k)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _config_diff(va, vb, prefix + k + ".")
+        elif va != vb:
+            out.append(f"{prefix}{k}: checkpoint {vb!r}, given {va!r}")
+    return out
+
+
+# ---------------------------------------------------------------------- the loop
+class _SignalFlag:
+    """Records SIGINT/SIGTERM while installed; a second signal interrupts at once."""
+
+    def __init__(self) -> None:
+        self.signum: int | None = None
+        self._old: dict = {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self._old[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum, frame) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def __exit__(self, *exc) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+
+def _new_loop() -> dict:
+    return {
+        "episodes": 0,
+        "updates": 0,
+        "next_eval": 0,
+        "train_time_s": 0.0,
+        "wall_time_s": 0.0,
+        "eval_curve": [],
+        "train_curve": [],
+        "first_below_mm": {},
+        "stopped_early": False,
+    }
+
+
+def train(
+    config: TrainingConfig,
+    out_dir: str | Path,
+    resume: bool = False,
+    *,
+    progress: bool = True,
+    callback=None,
+    figures: bool = True,
+) -> dict:
+    """Train the preparation network of ``config``; write checkpoint, metrics and figures.
+
+    Args:
+        config: the run's configuration.
+        out_dir: directory for ``checkpoint.pt``, ``metrics.json`` and the figures.
+        resume: continue from ``out_dir/checkpoint.pt`` (its config must equal ``config``).
+        progress: show a tqdm progress bar (noise-free mean error in its postfix).
+        callback: called as ``callback(loop_state)`` after every update (tests, logging).
+        figures: write the figures at the end.
+
+    Returns:
+        the metrics dict written to ``metrics.json``.
+
+    Raises:
+        TrainingInterrupted: after SIGINT/SIGTERM, once the checkpoint is saved.
+        ValueError: bad config, an existing run without ``resume``, or an unusable checkpoint.
+    """
+    if not isinstance(config, TrainingConfig):
+        raise ValueError(f"config must be a TrainingConfig, got {type(config).__name__}")
+    out_dir = Path(out_dir)
+    s = build(config)
+    learner = _learner(config, s)
+    if resume:
+        stored, ckpt = load_checkpoint(out_dir)
+        diff = _config_diff(config.to_dict(), stored.to_dict())
+        if diff:
+            raise ValueError("config differs from the checkpoint's: " + "; ".join(diff))
+        loop = _restore(ckpt, s, learner, out_dir / CHECKPOINT)
+    else:
+        if (out_dir / CHECKPOINT).exists():
+            raise ValueError(
+                f"{str(out_dir / CHECKPOINT)!r} exists: resume it or choose another directory"
+            )
+        out_dir.mkdir(parents=True, exist_ok=True)
+        loop = _new_loop()
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(
+        total=config.episodes,
+        initial=min(loop["episodes"], config.episodes),
+        unit="ep",
+        disable=not progress,
+        dynamic_ncols=True,
+        desc=f"{config.method} seed {config.seed}",
+    )
+    session_start = time.perf_counter()
+    wall0 = loop["wall_time_s"]
+    last_ckpt = loop["episodes"]
+    with _SignalFlag() as flag:
+        while True:
+            if loop["episodes"] >= loop["next_eval"]:
+                _evaluate_into(loop, s, config, bar)
+                loop["next_eval"] = loop["episodes"] + config.eval_every
+            done = loop["episodes"] >= config.episodes or loop["stopped_early"]
+            if done:
+                break
+            t0 = time.perf_counter()
+            out = learner.step(loop["episodes"] / config.episodes)
+            loop["train_time_s"] += time.perf_counter() - t0
+            loop["episodes"] += out["episodes"]
+            loop["updates"] += 1
+            loop["train_curve"].append([loop["episodes"], out["loss"]])
+            bar.update(min(out["episodes"], config.episodes - bar.n))
+            loop["wall_time_s"] = wall0 + time.perf_counter() - session_start
+            if callback is not None:
+                callback(loop)
+            every = config.checkpoint_every
+            if every is not None and loop["episodes"] - last_ckpt >= every:
+                _save(out_dir, config, s, learner, loop)
+                last_ckpt = loop["episodes"]
+            if flag.signum is not None:
+                _save(out_dir, config, s, learner, loop)
+                bar.close()
+                raise TrainingInterrupted(out_dir, loop["episodes"], flag.signum)
+        loop["wall_time_s"] = wall0 + time.perf_counter() - session_start
+        _save(out_dir, config, s, learner, loop)
+    bar.close()
+    metrics = _metrics(config, s, loop)
+    (out_dir / METRICS).write_text(json.dumps(metrics, indent=1))
+    if figures:
+        from .figures_learning import write_training_figures
+
+        write_training_figures(s, loop, out_dir)
+    return metrics
+
+
+def _evaluate_into(loop: dict, s: Setup, config: TrainingConfig, bar) -> None:
+    ev = noise_free_evaluation(s)
+    entry = {
+        "episode": loop["episodes"],
+        "train_time_s": loop["train_time_s"],
+        "wall_time_s": loop["wall_time_s"],
+        "mean_loss": ev["mean_loss"],
+        "mean_error_mm": ev["mean_error_mm"],
+        "loss": ev["loss"],
+        "final_error_mm": ev["final_error_mm"],
+        "x0_mean_norm": ev["x0_mean_norm"],
+        **_norms(s.net),
+    }
+    loop["eval_curve"].append(entry)
+    for thr in (10.0, 3.0, 1.0):
+        key = f"{thr:g}"
+        if key not in loop["first_below_mm"] and ev["mean_error_mm"] <= thr:
+            loop["first_below_mm"][key] = loop["episodes"]
+    if config.stop_at_error_mm is not None and ev["mean_error_mm"] <= config.stop_at_error_mm:
+        loop["stopped_early"] = True
+    bar.set_postfix_str(f"err {ev['mean_error_mm']:.2f} mm, loss {ev['mean_loss']:.2e}")
+
+
+def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
+    last = loop["eval_curve"][-1]
+    if last["episode"] != loop["episodes"]:
+        raise RuntimeError("the last evaluation must be at the final episode")  # by construction
+    ev = noise_free_evaluation(s)
+    tt = loop["train_time_s"]
+    return {
+        "seed": config.seed,
+        "method": config.method,
+        "network": config.network,
+        "episodes": loop["episodes"],
+        "updates": loop["updates"],
+        "wall_time_s": loop["wall_time_s"],
+        "train_time_s": tt,
+        "episodes_per_s": loop["episodes"] / tt if tt > 0 else None,
+        "targets_m": s.targets.tolist(),
+        "target_names": list(s.task.target_names),
+        "final_error_mm": ev["final_error_mm"],
+        "mean_error_mm": ev["mean_error_mm"],
+        "std_error_mm": ev["std_error_mm"],
+        "final_speed_mps": ev["final_speed_mps"],
+        "final_loss": ev["loss"],
+        "loss_curve": [[e["episode"], e["mean_loss"]] for e in loop["eval_curve"]],
+        "error_curve_mm": [[e["episode"], e["mean_error_mm"]] for e in loop["eval_curve"]],
+        "eval_curve": loop["eval_curve"],
+        "train_loss_curve": _thin(loop["train_curve"], 2000),
+        "first_episode_below_mm": loop["first_below_mm"],
+        "stopped_early": loop["stopped_early"],
+        # TODO(lead): fill from neuromotor.floor once it lands (same exec network: generator=seed)
+        "exec_floor_mm": None,
+        "norms": {**_norms(s.net), "x0_mean_norm": ev["x0_mean_norm"]},
+        "config": config.to_dict(),
+        "machine": {
+            "platform": platform.platform(),
+            "cpu_count": os.cpu_count(),
+            "torch_threads": torch.get_num_threads(),
+            "torch": torch.__version__,
+        },
+    }
+
+
+def _thin(curve: list, n: int) -> list:
+    if len(curve) <= n:
+        return curve
+    idx = np.unique(np.linspace(0, len(curve) - 1, n).round().astype(int))
+    return [curve[i] for i in idx]

@@ -1,0 +1,254 @@
+"""Tests of node perturbation: the eligibility sums, the estimate against autograd, baselines,
+steps and configuration errors.
+
+The gradient checks run a small network (N = 20, 20 preparation and 60 execution steps) through
+the real plant and loss eq. (32) in float64.
+"""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from neuromotor.learning import (
+    AdamStep,
+    NodePerturbation,
+    NodePerturbationConfig,
+    NoiseFreeBaseline,
+    PlainStep,
+    RunningBaseline,
+    eligibility,
+)
+from neuromotor.networks import ExecutionRNN, PreparationRNN
+from neuromotor.plant.arm import Arm
+from neuromotor.rollout import Reacher
+from neuromotor.task import CenterOutTask
+
+F64 = torch.float64
+N, P, E = 20, 20, 60  # small network, short preparation and execution
+
+
+@pytest.fixture(scope="module")
+def arm64() -> Arm:
+    return Arm().double()
+
+
+@pytest.fixture(scope="module")
+def task64(arm64) -> CenterOutTask:
+    return CenterOutTask(arm64.kinematics)
+
+
+def _small(task, arm, seed: int, noise_in_drive: bool = True):
+    prep = PreparationRNN(generator=seed, n_neurons=N, dtype=F64, noise_in_drive=noise_in_drive)
+    exe = ExecutionRNN(generator=seed + 10, n_neurons=N, dtype=F64)
+    return prep, Reacher(task, exe, arm, execution_steps=E)
+
+
+def _flat(tensors) -> torch.Tensor:
+    return torch.cat([t.detach().flatten() for t in tensors])
+
+
+def _cos(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float(torch.dot(a / a.norm(), b / b.norm()))  # no eps clamp: updates are ~1e-10
+
+
+# ---------------------------------------------------------------------- eligibility
+def test_eligibility_equals_per_episode_outer_products():
+    g = torch.Generator().manual_seed(0)
+    T, B, n, M = 7, 5, 4, 2
+    noise = torch.randn(T, B, n, generator=g, dtype=F64)
+    x_p = torch.randn(T + 1, B, n, generator=g, dtype=F64)
+    u = torch.randn(B, M, generator=g, dtype=F64)
+    w = torch.randn(B, generator=g, dtype=F64)
+    e = eligibility(noise, x_p, u, w)
+    J = torch.zeros(n, n, dtype=F64)
+    Bm = torch.zeros(n, M, dtype=F64)
+    b = torch.zeros(n, dtype=F64)
+    for k in range(B):
+        for t in range(T):
+            J += w[k] * torch.outer(noise[t, k], torch.tanh(x_p[t, k]))  # gamma_t r_{t-1}^T
+            Bm += w[k] * torch.outer(noise[t, k], u[k])
+            b += w[k] * noise[t, k]
+    torch.testing.assert_close(e.J_p, J, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(e.B_p, Bm, rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(e.b_p, b, rtol=1e-12, atol=1e-12)
+
+
+def test_eligibility_rejects_mismatched_shapes():
+    noise = torch.zeros(3, 2, 4)
+    with pytest.raises(ValueError, match="x_p must have shape"):
+        eligibility(noise, torch.zeros(3, 2, 4), torch.zeros(2, 2), torch.zeros(2))
+    with pytest.raises(ValueError, match="weights"):
+        eligibility(noise, torch.zeros(4, 2, 4), torch.zeros(2, 2), torch.zeros(3))
+
+
+# ---------------------------------------------------------------------- the estimate
+@pytest.mark.parametrize(
+    "noise_in_drive, antithetic, draws, min_cos",
+    [(True, True, 128, 0.5), (True, False, 128, 0.5), (False, True, 128, 0.5)],
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_mean_update_points_along_autograd_gradient(
+    task64, arm64, seed, noise_in_drive, antithetic, draws, min_cos
+):
+    prep, reacher = _small(task64, arm64, seed, noise_in_drive)
+    targets = task64.targets(dtype=F64)[[0, 3]]
+    x0 = prep.final_state(task64.input(targets), steps=P)
+    loss = reacher.loss_from_initial_states(x0, targets).mean()
+    grad = _flat(torch.autograd.grad(loss, [prep.J_p, prep.B_p, prep.b_p]))
+    cfg = NodePerturbationConfig(
+        sigma=0.01, step=PlainStep(eta=1e-3), noise_draws=draws, antithetic=antithetic
+    )
+    gen = torch.Generator().manual_seed(100 + seed)
+    learner = NodePerturbation(cfg, prep, reacher, targets, gen, preparation_steps=P)
+    before = _flat(learner.params)
+    out = learner.step(0.0)
+    assert out["episodes"] == 2 * draws + 2  # noisy + noise-free baseline rollouts
+    delta = _flat(learner.params) - before
+    assert _cos(delta, -grad) > min_cos
+
+
+def test_adam_step_takes_the_sign_of_the_estimate(task64, arm64):
+    """Adam's first step is -lr sign(g): its signs must equal the plain rule's on the same noise."""
+    targets = task64.targets(dtype=F64)[[1, 5]]
+    deltas = []
+    for step in (PlainStep(eta=1.0), AdamStep(lr=1e-4, eps=1e-30)):
+        prep, reacher = _small(task64, arm64, 3)
+        cfg = NodePerturbationConfig(sigma=0.05, step=step, noise_draws=4)
+        gen = torch.Generator().manual_seed(7)
+        learner = NodePerturbation(cfg, prep, reacher, targets, gen, preparation_steps=P)
+        before = _flat(learner.params)
+        learner.step(0.0)
+        deltas.append(_flat(learner.params) - before)
+    plain, adam = deltas
+    nz = plain != 0
+    assert torch.equal(torch.sign(adam[nz]), torch.sign(plain[nz]))
+    torch.testing.assert_close(adam[nz].abs(), torch.full_like(adam[nz], 1e-4), rtol=1e-6, atol=0)
+
+
+# ---------------------------------------------------------------------- baselines and modes
+def test_running_baseline_follows_eq14_and_skips_first_episode(task64, arm64):
+    prep, reacher = _small(task64, arm64, 4)
+    targets = task64.targets(dtype=F64)[[0, 2, 4]]
+    a = 0.33
+    cfg = NodePerturbationConfig(
+        sigma=0.1, step=PlainStep(eta=1e-3), baseline=RunningBaseline(a), sequential=True
+    )
+    learner = NodePerturbation(
+        cfg, prep, reacher, targets, torch.Generator().manual_seed(0), preparation_steps=P
+    )
+    before = _flat(learner.params)
+    rewards = []
+    for _ in range(3):  # one episode per target, targets in turn: no baseline yet, no update
+        out = learner.step(0.0)
+        assert out["episodes"] == 1
+        rewards.append(-out["loss"])
+    assert torch.equal(_flat(learner.params), before)
+    torch.testing.assert_close(learner.R0, torch.tensor(rewards, dtype=F64), rtol=0, atol=0)
+    out = learner.step(0.0)  # target 0 again: an update with R0 of its first episode
+    assert not torch.equal(_flat(learner.params), before)
+    expected = a * rewards[0] + (1 - a) * (-out["loss"])  # eq. (14)
+    assert float(learner.R0[0]) == pytest.approx(expected, rel=1e-12)
+
+
+def test_noise_free_baseline_reports_noise_free_losses(task64, arm64):
+    prep, reacher = _small(task64, arm64, 5)
+    targets = task64.targets(dtype=F64)[[0, 6]]
+    cfg = NodePerturbationConfig(sigma=0.1, noise_draws=2, baseline=NoiseFreeBaseline())
+    learner = NodePerturbation(
+        cfg, prep, reacher, targets, torch.Generator().manual_seed(0), preparation_steps=P
+    )
+    with torch.no_grad():
+        x0 = prep.final_state(task64.input(targets), steps=P)
+        want = reacher.loss_from_initial_states(x0, targets)
+    out = learner.step(0.0)
+    torch.testing.assert_close(out["noise_free_loss"], want, rtol=1e-12, atol=0)
+
+
+@pytest.mark.parametrize("max_norm", [1e-6, 1e-4])
+def test_step_is_clipped(task64, arm64, max_norm):
+    prep, reacher = _small(task64, arm64, 6)
+    targets = task64.targets(dtype=F64)[[0, 4]]
+    cfg = NodePerturbationConfig(
+        sigma=0.5, step=AdamStep(lr=0.1), noise_draws=2, max_step_norm=max_norm
+    )
+    learner = NodePerturbation(
+        cfg, prep, reacher, targets, torch.Generator().manual_seed(0), preparation_steps=P
+    )
+    before = _flat(learner.params)
+    out = learner.step(0.0)
+    norm = float((_flat(learner.params) - before).norm())
+    assert norm == pytest.approx(max_norm, rel=1e-9)
+    assert out["step_norm"] == pytest.approx(max_norm, rel=1e-9)
+
+
+def test_sigma_schedule_is_geometric():
+    cfg = NodePerturbationConfig(sigma=1.0, sigma_final=0.01)
+    assert cfg.sigma_at(0.0) == 1.0
+    assert cfg.sigma_at(0.5) == pytest.approx(0.1, rel=1e-12)
+    assert cfg.sigma_at(1.0) == pytest.approx(0.01, rel=1e-12)
+    assert NodePerturbationConfig(sigma=2.0).sigma_at(0.7) == 2.0
+
+
+def test_state_dict_round_trip_continues_identically(task64, arm64):
+    targets = task64.targets(dtype=F64)[[0, 4]]
+    cfg = NodePerturbationConfig(sigma=0.1, step=AdamStep(lr=1e-3), noise_draws=2)
+
+    def make():
+        prep, reacher = _small(task64, arm64, 8)
+        gen = torch.Generator().manual_seed(1)
+        return prep, NodePerturbation(cfg, prep, reacher, targets, gen, preparation_steps=P)
+
+    prep_a, a = make()
+    a.step(0.0)
+    state, weights = a.state_dict(), {k: v.clone() for k, v in prep_a.state_dict().items()}
+    a.step(0.5)
+    prep_b, b = make()
+    prep_b.load_state_dict(weights)
+    b.load_state_dict(state)
+    b.step(0.5)
+    for name in ("J_p", "B_p", "b_p"):
+        assert torch.equal(getattr(prep_a, name), getattr(prep_b, name))
+
+
+# ---------------------------------------------------------------------- configuration errors
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"sigma": 0.0}, "sigma"),
+        ({"sigma": float("nan")}, "sigma"),
+        ({"sigma_final": -1.0}, "sigma_final"),
+        ({"noise_draws": 0}, "noise_draws"),
+        ({"noise_draws": 2.5}, "noise_draws"),
+        ({"antithetic": True, "noise_draws": 3}, "even"),
+        ({"sequential": True}, "RunningBaseline"),
+        ({"baseline": "running"}, "baseline"),
+        ({"step": 0.1}, "step"),
+        ({"max_step_norm": 0.0}, "max_step_norm"),
+    ],
+)
+def test_bad_config_raises(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        NodePerturbationConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "make, match",
+    [
+        (lambda: RunningBaseline(alpha_trace=1.0), "alpha_trace"),
+        (lambda: PlainStep(eta=-1.0), "eta"),
+        (lambda: AdamStep(lr=0.0), "lr"),
+        (lambda: AdamStep(beta1=1.0), "beta1"),
+    ],
+)
+def test_bad_options_raise(make, match):
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_learner_rejects_bad_targets(task64, arm64):
+    prep, reacher = _small(task64, arm64, 0)
+    with pytest.raises(ValueError, match="targets"):
+        NodePerturbation(
+            NodePerturbationConfig(), prep, reacher, torch.zeros(3, 3), torch.Generator()
+        )
