@@ -34,11 +34,14 @@ plugins:
             show_source: false
             members_order: source
             heading_level: 2
+            docstring_options:
+              warn_missing_types: false
 nav:
   - Home: index.md
   - Installation: installation.md
   - Architecture: architecture.md
   - The plant: plant.md
+  - Notation: notation.md
   - Validation against OpenSim: validation.md
   - Notebooks:
       - Plant tour: notebooks/01_plant_tour.ipynb

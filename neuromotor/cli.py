@@ -126,12 +126,103 @@ def _run_simulate(args) -> None:
         print(f"wrote {args.plot}")
 
 
+# ---------------------------------------------------------------------------- train
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return value
+
+
+def _add_train(sub) -> None:
+    p = sub.add_parser("train", help="train the preparation network on center-out reaching")
+    p.add_argument("--method", choices=["node-perturbation", "bptt"], default="node-perturbation")
+    p.add_argument("--network", choices=["two-rnn", "one-rnn"], default="two-rnn")
+    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--episodes", type=_positive_int, default=None, help="episode budget")
+    p.add_argument("--out", metavar="DIR", help="run directory (checkpoint, metrics, figures)")
+    p.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_train)
+
+
+def _run_train(args) -> None:
+    import json
+
+    from .training import TrainingConfig, TrainingInterrupted, load_config, train
+
+    if args.resume:
+        if args.out and args.out != args.resume:
+            raise CLIError("--resume DIR continues DIR; do not also give a different --out")
+        try:
+            config = load_config(args.resume)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
+        out, resume = args.resume, True
+    else:
+        if not args.out:
+            raise CLIError("--out DIR is required (or --resume DIR)")
+        changes = {"seed": args.seed}
+        if args.episodes is not None:
+            changes["episodes"] = args.episodes
+        try:
+            config = TrainingConfig.make(args.method, args.network, **changes)
+        except ValueError as exc:
+            raise CLIError(str(exc)) from None
+        out, resume = args.out, False
+    print(f"neuromotor train: method={config.method} network={config.network} seed={config.seed}")
+    try:
+        metrics = train(config, out, resume=resume, progress=not args.no_progress)
+    except TrainingInterrupted as exc:
+        print(f"interrupted: {exc}; resume with: neuromotor train --resume {out}")
+        raise SystemExit(130) from None
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    summary = {k: metrics[k] for k in ("seed", "episodes", "mean_error_mm", "wall_time_s")}
+    print(json.dumps(summary))
+
+
+def _add_evaluate(sub) -> None:
+    p = sub.add_parser("evaluate", help="noise-free reaches of a trained network to new targets")
+    p.add_argument("--checkpoint", required=True, metavar="DIR")
+    p.add_argument("--targets-file", required=True, metavar="CSV")
+    p.add_argument("--out", required=True, metavar="JSON")
+    p.add_argument("--plot", metavar="PNG")
+    p.set_defaults(func=_run_evaluate)
+
+
+def _run_evaluate(args) -> None:
+    from .evaluation import evaluate
+
+    try:
+        result = evaluate(args.checkpoint, args.targets_file, args.out, figure=args.plot)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    n = len(result["final_error_mm"])
+    print(f"wrote {args.out}: {n} targets, mean error {result['mean_error_mm']:.3f} mm")
+
+
 # ---------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
     parser = _Parser(prog="neuromotor", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     _add_simulate(sub)
+    _add_train(sub)
+    _add_evaluate(sub)
     return parser
 
 

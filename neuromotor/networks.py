@@ -398,7 +398,8 @@ class ExecutionRNN(_ExecutionStage, _LeakyRNN):
         generator: ``torch.Generator`` or int seed for the initialization.
         n_neurons: N (200).
         n_outputs: d, the number of muscles (9).
-        tau_s, dt_s: time constant and step, s (10 ms, 1 ms).
+        tau_s: neuron time constant, s (10 ms).
+        dt_s: time step, s (1 ms).
         dtype: buffer dtype.
 
     Attributes:
@@ -454,8 +455,14 @@ class OneRNN(_PreparationStage, _ExecutionStage, _LeakyRNN):
     Args:
         prep_init: initialization of ``B_p`` (its ``J_p``/``b_p`` fields are unused).
         exec_init: initialization of ``J_p``, ``b_p``, ``V_e``.
-        generator, n_neurons, input_dim, n_outputs, tau_s, dt_s, noise_in_drive, dtype: as for
-            ``PreparationRNN`` and ``ExecutionRNN``.
+        generator: as for ``PreparationRNN``.
+        n_neurons: as for ``PreparationRNN``.
+        input_dim: as for ``PreparationRNN``.
+        n_outputs: as for ``ExecutionRNN``.
+        tau_s: as for ``PreparationRNN``.
+        dt_s: as for ``PreparationRNN``.
+        noise_in_drive: as for ``PreparationRNN``.
+        dtype: as for ``PreparationRNN``.
     """
 
     def __init__(

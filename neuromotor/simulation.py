@@ -148,7 +148,8 @@ def simulate(
         a0: initial activation of every muscle, in [a_min, 1].
         excitations: excitation schedule (sampled at the start of every step).
         duration_s: simulated time, s (> 0); rounded to a whole number of steps.
-        dtype, device: tensor type and device of the rollout.
+        dtype: tensor type of the rollout.
+        device: device of the rollout.
     """
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise ValueError(f"duration must be positive (s), got {duration_s!r}")

@@ -451,11 +451,14 @@ def train(
     last_ckpt = loop["episodes"]
     with _SignalFlag() as flag:
         while True:
-            if loop["episodes"] >= loop["next_eval"]:
+            finished = loop["episodes"] >= config.episodes
+            evaluated = bool(loop["eval_curve"]) and (
+                loop["eval_curve"][-1]["episode"] == loop["episodes"]
+            )
+            if loop["episodes"] >= loop["next_eval"] or (finished and not evaluated):
                 _evaluate_into(loop, s, config, bar)
                 loop["next_eval"] = loop["episodes"] + config.eval_every
-            done = loop["episodes"] >= config.episodes or loop["stopped_early"]
-            if done:
+            if finished or loop["stopped_early"]:
                 break
             t0 = time.perf_counter()
             out = learner.step(loop["episodes"] / config.episodes)
@@ -464,6 +467,9 @@ def train(
             loop["updates"] += 1
             loop["train_curve"].append([loop["episodes"], out["loss"]])
             bar.update(min(out["episodes"], config.episodes - bar.n))
+            if out.get("noise_free_error_mm") is not None:
+                err = float(out["noise_free_error_mm"].mean())
+                bar.set_postfix_str(f"err {err:.2f} mm (noise-free, before update)")
             loop["wall_time_s"] = wall0 + time.perf_counter() - session_start
             if callback is not None:
                 callback(loop)

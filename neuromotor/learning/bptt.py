@@ -90,12 +90,18 @@ class BPTT:
         return self.config.repeats * self.targets.shape[0]
 
     def step(self, progress: float) -> dict:
-        """One Adam step on the mean loss. Returns ``episodes``, ``loss`` (m^2),
-        ``noise_free_loss`` ((n_targets,) losses before the step) and ``step_norm``."""
+        """One Adam step on the mean loss.
+
+        Returns:
+            dict with ``episodes``, ``loss`` (mean, m^2), ``noise_free_loss`` and
+            ``noise_free_error_mm`` ((n_targets,) before the step) and ``step_norm``.
+        """
         c = self.config
         n = self.targets.shape[0]
         targets = self.targets.repeat(c.repeats, 1)
-        loss, _ = self.reacher.loss_from_inputs(self.net, targets)
+        x_e0 = self.net.final_state(self.reacher.task.input(targets))
+        p, v = self.reacher.final_hand(x_e0)
+        loss = self.reacher.task.loss(p, v, targets)  # eq. (32)
         if not torch.isfinite(loss).all():
             raise FloatingPointError("non-finite loss in a BPTT rollout")
         self.optimizer.zero_grad(set_to_none=True)
@@ -111,10 +117,12 @@ class BPTT:
             sq = [((p - b).double() ** 2).sum() for p, b in zip(self.params, before, strict=True)]
             step_norm = float(torch.sqrt(sum(sq)))
         per_target = loss.detach().view(c.repeats, n).mean(0)
+        error_mm = self.reacher.task.final_error_mm(p.detach(), targets).view(c.repeats, n)
         return {
             "episodes": len(targets),
             "loss": float(loss.detach().mean()),
             "noise_free_loss": per_target,
+            "noise_free_error_mm": error_mm.mean(0),
             "step_norm": step_norm,
         }
 

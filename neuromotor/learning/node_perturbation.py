@@ -272,13 +272,16 @@ def perturbed_rollout(
         noise: (T, batch, N) node noise (zeros give the noise-free reach exactly).
 
     Returns:
-        loss: (batch,) eq. (32), m^2; x_p: (T + 1, batch, N) potentials; u: (batch, M) inputs.
+        loss: (batch,) eq. (32), m^2; x_p: (T + 1, batch, N) potentials; u: (batch, M) inputs;
+        error_mm: (batch,) final distance to the targets, mm.
     """
     with torch.no_grad():
         u = reacher.task.input(targets)
         x_p = prep_net(u, noise)
-        loss = reacher.loss_from_initial_states(x_p[-1], targets)
-    return loss, x_p, u
+        p, v = reacher.final_hand(x_p[-1])
+        loss = reacher.task.loss(p, v, targets)
+        error_mm = reacher.task.final_error_mm(p, targets)
+    return loss, x_p, u, error_mm
 
 
 # ---------------------------------------------------------------------- the learner
@@ -348,7 +351,9 @@ class NodePerturbation:
 
         Returns:
             dict with ``episodes`` (rollouts used), ``loss`` (mean loss of the noisy episodes,
-            m^2), ``noise_free_loss`` ((n_targets,) tensor or None), ``sigma``, ``step_norm``.
+            m^2), ``noise_free_loss`` and ``noise_free_error_mm`` ((n_targets,) tensors before
+            the update, from the noise-free baseline rollouts; None with a running baseline),
+            ``sigma``, ``step_norm``.
         """
         c = self.config
         sigma = c.sigma_at(progress)
@@ -372,13 +377,13 @@ class NodePerturbation:
                 idx = torch.cat([idx, torch.arange(n)])
                 noise = torch.cat([noise, noise.new_zeros(T, n, noise.shape[2])], dim=1)
         targets = self.targets[idx]
-        loss, x_p, u = perturbed_rollout(self.reacher, self.net, targets, noise)
+        loss, x_p, u, error_mm = perturbed_rollout(self.reacher, self.net, targets, noise)
         if not torch.isfinite(loss).all():
             raise FloatingPointError("non-finite loss in a node-perturbation rollout")
         R = -loss  # eq. (32): L = -R
-        noise_free = None
+        noise_free = noise_free_mm = None
         if isinstance(c.baseline, NoiseFreeBaseline):
-            noise_free = loss[n_noisy:]
+            noise_free, noise_free_mm = loss[n_noisy:], error_mm[n_noisy:]
             R0 = -noise_free[idx[:n_noisy]]
             valid = torch.ones(n_noisy, dtype=torch.bool)
         else:
@@ -394,6 +399,7 @@ class NodePerturbation:
             "episodes": len(idx),
             "loss": float(loss[:n_noisy].mean()),
             "noise_free_loss": noise_free,
+            "noise_free_error_mm": noise_free_mm,
             "sigma": sigma,
             "step_norm": step_norm,
         }

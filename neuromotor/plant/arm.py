@@ -128,7 +128,9 @@ class Arm(nn.Module):
             excitation held constant.
         muscles: the muscle model (MoBL-ARMS 4.1 parameters, Thelen curves of the reduced
             OpenSim model by default).
-        geometry, kinematics, skeleton: fitted plant parts (built from packaged data by default).
+        geometry: musculotendon lengths and moment arms (fitted to packaged data by default).
+        kinematics: hand kinematics (fitted to packaged data by default).
+        skeleton: rigid-body dynamics (fitted to packaged data by default).
     """
 
     def __init__(
@@ -237,8 +239,8 @@ class Arm(nn.Module):
             qd: (batch, 2) joint velocities, rad/s (zero by default).
 
         Returns:
-            ArmState; for a compliant tendon the fibre lengths are at equilibrium with the
-            musculotendon velocity implied by ``qd`` (as OpenSim's ``equilibrateMuscles``).
+            ArmState; for a compliant tendon the fibre lengths are at static equilibrium (as
+            OpenSim's ``equilibrateMuscles`` at rest; a non-zero ``qd`` is not taken into account).
         """
         q = self._check(q, "q", 2)
         qd = torch.zeros_like(q) if qd is None else self._check(qd, "qd", 2, q.shape[0])

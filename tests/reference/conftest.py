@@ -77,6 +77,8 @@ def run_opensim(case: dict, model_path: str | None = None, accuracy: float = 1e-
     """
     import opensim as osim
 
+    osim.Logger.removeFileSink()  # OpenSim would append to an opensim.log file
+    osim.Logger.setLevelString("error")
     if model_path is None:
         from neuromotor.plant.data import data_path
 
