@@ -43,6 +43,7 @@ nav:
   - The plant: plant.md
   - Notation: notation.md
   - Validation against OpenSim: validation.md
+  - Performance: performance.md
   - Notebooks:
       - Plant tour: notebooks/01_plant_tour.ipynb
   - API reference: api.md

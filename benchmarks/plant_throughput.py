@@ -259,7 +259,8 @@ def main(argv: list[str] | None = None) -> int:
         f"<= {args.budget:g} s per configuration\n"
     )
 
-    results = []
+    have_motornet = not args.no_motornet and time_motornet("sim", 1, 2, 1, 0.0) is not None
+    results, motornet = [], {}
     head = (
         f"{'tendon':<10}{'mode':<6}{'batch':>7}{'steps/s':>12}{'sample-steps/s':>16}{'ms/step':>10}"
     )
@@ -268,6 +269,8 @@ def main(argv: list[str] | None = None) -> int:
         arm = make_arm(tendon, dtype, compile, args.chunk_steps)
         for mode in args.modes:
             for batch in args.batches:
+                if compile:  # fresh compile caches: each configuration compiles in its warm-up
+                    torch._dynamo.reset()  # instead of sharing dynamo's recompile limit (8)
                 sps, warmup_s = time_arm(
                     arm, mode, batch, args.steps, args.repeats, args.budget, warmup
                 )
@@ -278,10 +281,14 @@ def main(argv: list[str] | None = None) -> int:
                     f"{1e3 / sps:>10.3f}{extra}",
                     flush=True,
                 )
+                if have_motornet and tendon == "rigid":  # right after ours: same machine load
+                    motornet[mode, batch] = time_motornet(
+                        mode, batch, args.steps, args.repeats, args.budget
+                    )
 
     if not args.no_motornet:
         print()
-        _compare_motornet(results, args)
+        _compare_motornet(results, motornet, have_motornet, args)
     if not args.no_opensim:
         print()
         _compare_opensim(results, args)
@@ -296,24 +303,25 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-def _compare_motornet(results: list[dict], args) -> None:
-    rigid = [r for r in results if r["tendon"] == "rigid"]
-    if not rigid:
-        print("MotorNet: not compared (no rigid-tendon results in this run)")
-        return
-    if time_motornet("sim", 1, 2, 1, 0.0) is None:
+def _compare_motornet(results: list[dict], motornet: dict, installed: bool, args) -> None:
+    if not installed:
         print("MotorNet: not installed (pip install motornet, in a separate environment); skipped")
         return
-    import motornet
+    if not motornet:
+        print("MotorNet: not compared (no rigid-tendon results in this run)")
+        return
+    import motornet as mn
 
-    print(f"MotorNet {motornet.__version__} RigidTendonArm26 (Thelen, float32) vs rigid arm:")
+    print(f"MotorNet {mn.__version__} RigidTendonArm26 (Thelen, float32) vs the rigid arm:")
     if args.dtype != "float32":
         print(f"  note: the arm runs in {args.dtype}, MotorNet in float32")
     print(f"{'mode':<6}{'batch':>7}{'motornet steps/s':>18}{'ours/motornet':>15}")
-    for r in rigid:
-        mn = time_motornet(r["mode"], r["batch"], args.steps, args.repeats, args.budget)
-        print(f"{r['mode']:<6}{r['batch']:>7}{mn:>18.4g}{r['steps_per_s'] / mn:>15.2f}", flush=True)
-    print("  targets (rigid): >= 5x at batch 1 and >= 2x at batch 1024 (sim)")
+    for r in results:
+        if r["tendon"] == "rigid":
+            theirs = motornet[r["mode"], r["batch"]]
+            ratio = r["steps_per_s"] / theirs
+            print(f"{r['mode']:<6}{r['batch']:>7}{theirs:>18.4g}{ratio:>15.2f}")
+    print("  targets (rigid, sim): >= 5x at batch 1, >= 2x at batch 1024")
 
 
 def _compare_opensim(results: list[dict], args) -> None:
@@ -330,12 +338,12 @@ def _compare_opensim(results: list[dict], args) -> None:
         f"accuracy {args.opensim_accuracy:g}, compliant tendons)"
     )
     for r in ours:
-        t_ours = args.steps / r["steps_per_s"] * (EPISODE_S / (args.steps * 1e-3))
+        t_ours = EPISODE_S / 1e-3 / r["steps_per_s"]  # 270 steps of 1 ms
         print(
-            f"  {r['tendon']:<10} batch 1: {t_ours * 1e3:.2f} ms per episode, "
-            f"{t_osim / t_ours:.0f}x faster than OpenSim"
+            f"  {r['tendon']:<10} batch 1: {t_ours * 1e3:.1f} ms per episode, "
+            f"OpenSim / ours = {t_osim / t_ours:.3g}"
         )
-    print("  target (rigid): >= 50x")
+    print("  target (rigid): >= 50")
 
 
 if __name__ == "__main__":

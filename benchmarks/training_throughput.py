@@ -2,10 +2,11 @@
 
 At the paper's sizes (N = 200, 101 preparation + 270 execution steps, 8 targets, rigid-tendon
 plant by default). One episode is one rollout of one target; batched node perturbation counts its
-noise-free baseline rollouts. Each learner takes one warm-up update, then ``--updates`` timed ones.
+noise-free baseline rollouts. Each learner takes one warm-up update (which also compiles the
+plant with ``--compile``), then ``--updates`` timed ones.
 
     python benchmarks/training_throughput.py [--updates 3] [--draws 8 32] [--threads 1]
-        [--compliant] [--json PATH]
+        [--compliant] [--compile] [--json PATH]
 """
 
 from __future__ import annotations
@@ -50,6 +51,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--draws", type=int, nargs="+", default=[8, 32], help="noise draws K")
     ap.add_argument("--threads", type=int, default=None, help="torch threads (default: as is)")
     ap.add_argument("--compliant", action="store_true", help="compliant-tendon plant")
+    ap.add_argument(
+        "--compile", action="store_true", help="torch.compile the plant (Arm.compile; warm-up)"
+    )
     ap.add_argument("--skip-bptt", action="store_true")
     ap.add_argument("--json", metavar="PATH", help="also write the results as JSON")
     args = ap.parse_args(argv)
@@ -63,12 +67,13 @@ def main(argv=None) -> dict:
         "torch_threads": torch.get_num_threads(),
         "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
         "plant": "compliant tendon" if args.compliant else "rigid tendon",
+        "compiled_plant": args.compile,
     }
     print(" ".join(f"{k}={v}" for k, v in info.items()))
     results = {}
 
     def run(name, make_learner):
-        s = build(TrainingConfig(compliant_tendon=args.compliant))
+        s = build(TrainingConfig(compliant_tendon=args.compliant, compile_plant=args.compile))
         r = _time(make_learner(s), args.updates)
         results[name] = r
         print(

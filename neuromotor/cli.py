@@ -215,6 +215,71 @@ def _run_evaluate(args) -> None:
     print(f"wrote {args.out}: {n} targets, mean error {result['mean_error_mm']:.3f} mm")
 
 
+# ---------------------------------------------------------------------------- generalize
+def _add_generalize(sub) -> None:
+    p = sub.add_parser(
+        "generalize", help="CMA-ES search in the latent space of learned initial states"
+    )
+    p.add_argument("--checkpoint", required=True, metavar="DIR")
+    p.add_argument("--targets-file", required=True, metavar="CSV")
+    p.add_argument("--iterations", type=_positive_int, default=10)
+    p.add_argument("--popsize", type=_positive_int, default=10)
+    p.add_argument("--latent-dim", type=_positive_int, default=2)
+    p.add_argument("--init", choices=["idw", "random"], default="idw")
+    p.add_argument(
+        "--basis", default="all", help="learned targets spanning the space: all, A,C,E,G or B,D,F,H"
+    )
+    p.add_argument("--sigma0", type=_float, default=None)
+    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=_run_generalize)
+
+
+def _run_generalize(args) -> None:
+    from .generalization.experiment import generalize
+
+    try:
+        result = generalize(
+            args.checkpoint,
+            args.targets_file,
+            args.out,
+            iterations=args.iterations,
+            popsize=args.popsize,
+            latent_dim=args.latent_dim,
+            init=args.init,
+            basis=args.basis,
+            seed=args.seed,
+            sigma0=args.sigma0,
+        )
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    print(
+        f"wrote {args.out}/results.json: mean error {result['mean_error_mm']:.3f} mm "
+        f"(seed {result['seed']}, {result['wall_time_s']:.1f} s)"
+    )
+
+
+def _add_fault_tolerance(sub) -> None:
+    p = sub.add_parser("fault-tolerance", help="observability-Gramian analysis (Sec. IV-C)")
+    p.add_argument("--checkpoint", required=True, metavar="DIR")
+    p.add_argument("--horizon", type=_float, default=None, help="finite Gramian horizon, s")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.set_defaults(func=_run_fault_tolerance)
+
+
+def _run_fault_tolerance(args) -> None:
+    from .analysis.fault_tolerance import fault_tolerance
+
+    if args.horizon is not None and not args.horizon > 0:
+        raise CLIError(f"--horizon must be positive (s), got {args.horizon}")
+    try:
+        result = fault_tolerance(args.checkpoint, args.out, horizon_s=args.horizon)
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    rho = {k: round(v["rho"], 3) for k, v in result["spearman"].items()}
+    print(f"wrote {args.out}/results.json: Spearman rho per noise norm {rho}")
+
+
 # ---------------------------------------------------------------------------- main
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand."""
@@ -223,6 +288,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_train(sub)
     _add_evaluate(sub)
+    _add_generalize(sub)
+    _add_fault_tolerance(sub)
     return parser
 
 

@@ -8,6 +8,7 @@ around the start), runs noise-free reaches and writes the final errors.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -25,7 +26,7 @@ def load_trained(checkpoint_dir: str | Path):
         ValueError: missing, corrupt or mismatched checkpoint.
     """
     config, ckpt = load_checkpoint(checkpoint_dir)
-    setup = build(config)
+    setup = build(dataclasses.replace(config, compile_plant=False))  # one rollout: no compiling
     try:
         setup.net.load_state_dict(ckpt["network"], strict=True)
     except (RuntimeError, KeyError, TypeError) as exc:

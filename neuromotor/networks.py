@@ -108,6 +108,17 @@ class ExecutionInit:
             ``0.1 sqrt(0.7 * 200) = 1.18`` (circular law), so the rescaling is needed.
         b_e_bound: nonzero ``b_e`` elements ~ U(-b_e_bound, b_e_bound).
         V_e_bound: nonzero ``V_e`` elements ~ U(-V_e_bound, V_e_bound).
+        self_coupling: ``a`` in [0, spectral_radius): ``J_e = a I + c W`` with W the sparse
+            normal draw and ``c > 0`` chosen so that the spectral radius of J_e is exactly
+            ``spectral_radius`` (0: ``J_e = c W``, Table II). Its eigenvalues fill a disk
+            around ``a``, all near 1, so every mode of the network is slow (deviation, see
+            docs/execution_network.md).
+        rest_excitation: None (Table II: b_e drawn as above) or a level in (0, 1): b_e is then
+            not drawn but set so that the network rests at a fixed point
+            ``x* = atanh(r*)`` whose readout is this excitation for every muscle,
+            ``V_e r* = rest_excitation`` with ``r*`` the minimum-norm solution and
+            ``b_e = x* - J_e r*`` (eq. 9 at rest). (The U(-b_e_bound, b_e_bound) draw is still
+            made, so J_e and V_e are those of the same seed with a drawn bias.)
     """
 
     p0: float = 0.3
@@ -115,6 +126,8 @@ class ExecutionInit:
     spectral_radius: float = 0.95
     b_e_bound: float = 0.8
     V_e_bound: float = 0.2
+    self_coupling: float = 0.0
+    rest_excitation: float | None = None
 
     def __post_init__(self) -> None:
         _check_probability("p0", self.p0)
@@ -122,6 +135,15 @@ class ExecutionInit:
             _check_positive(name, getattr(self, name))
         if not (0.0 < self.spectral_radius < 1.0):
             raise ValueError(f"spectral_radius must be in (0, 1), got {self.spectral_radius!r}")
+        if not (0.0 <= self.self_coupling < self.spectral_radius):
+            raise ValueError(
+                f"self_coupling must be in [0, spectral_radius = {self.spectral_radius}), "
+                f"got {self.self_coupling!r}"
+            )
+        if self.rest_excitation is not None and not (0.0 < self.rest_excitation < 1.0):
+            raise ValueError(
+                f"rest_excitation must be None or in (0, 1), got {self.rest_excitation!r}"
+            )
 
     @classmethod
     def table2(cls) -> ExecutionInit:
@@ -133,13 +155,24 @@ class ExecutionInit:
 
     @classmethod
     def default(cls) -> ExecutionInit:
-        """The initialization used by default (a documented deviation from Table II).
+        """The initialization used by default (a deviation from Table II, from the floor study).
 
-        PROVISIONAL: b_e scaled by 0.1 (bound 0.08), V_e by 2 (bound 0.4), spectral radius 0.99:
-        the candidate of the calibration notes, where Table II's network forgets x_e(0) within
-        ~100 ms. The execution-network floor study decides the final choice.
+        ``J_e = 0.8 I + c W`` (W drawn as Table II, c setting the spectral radius to 0.99) and
+        ``b_e`` set so that the network rests where every muscle's excitation is 0.2; p0,
+        J_e_std and V_e ~ U(-0.2, 0.2) are Table II's. Table II's network forgets x_e(0) within
+        ~100 ms and the best initial states leave tens of mm; this one keeps x_e(0) through the
+        reach (slowest modes ~1 s) and its floor is about 0.01 mm mean over A-H
+        (docs/execution_network.md).
         """
-        return cls(p0=0.3, J_e_std=0.1, spectral_radius=0.99, b_e_bound=0.08, V_e_bound=0.4)
+        return cls(
+            p0=0.3,
+            J_e_std=0.1,
+            spectral_radius=0.99,
+            b_e_bound=0.8,
+            V_e_bound=0.2,
+            self_coupling=0.8,
+            rest_excitation=0.2,
+        )
 
 
 # ---------------------------------------------------------------------- sampling helpers
@@ -179,7 +212,36 @@ def _execution_weights(init: ExecutionInit, n: int, d: int, gen: torch.Generator
     rho = spectral_radius(J)
     if rho == 0.0:
         raise ValueError("J_e drawn with spectral radius 0 (all zero?): cannot rescale it")
-    return J * (init.spectral_radius / rho), b, V, rho
+    J = _self_coupled(J, init.self_coupling, init.spectral_radius, rho)
+    if init.rest_excitation is not None:
+        b = _rest_bias(J, V, init.rest_excitation)
+    return J, b, V, rho
+
+
+def _self_coupled(W: torch.Tensor, a: float, radius: float, rho_W: float) -> torch.Tensor:
+    """``a I + c W`` with ``c > 0`` such that its spectral radius is ``radius`` (> a)."""
+    if a == 0.0:
+        return W * (radius / rho_W)
+    lam = torch.linalg.eigvals(W)
+    lo, hi = 0.0, (radius + a) / rho_W  # |a + c lam| < radius at c = lo, >= radius at c = hi
+    for _ in range(200):  # max |a + c lam| is convex in c: bisection on its crossing of radius
+        mid = 0.5 * (lo + hi)
+        if float((a + mid * lam).abs().max()) < radius:
+            lo = mid
+        else:
+            hi = mid
+    return a * torch.eye(W.shape[0], dtype=W.dtype) + lo * W
+
+
+def _rest_bias(J: torch.Tensor, V: torch.Tensor, level: float) -> torch.Tensor:
+    """b_e with the fixed point x* = atanh(r*), V r* = level (all outputs), r* of minimum norm."""
+    r = torch.linalg.pinv(V) @ torch.full((V.shape[0],), level, dtype=V.dtype)
+    if float(r.abs().max()) >= 1.0:
+        raise ValueError(
+            f"rest_excitation = {level} needs rates |r*| = {float(r.abs().max()):.3g} >= 1 with "
+            f"this V_e: lower rest_excitation or raise V_e_bound"
+        )
+    return torch.atanh(r) - J @ r  # eq. (9) at rest: x* = J_e tanh(x*) + b_e
 
 
 def _preparation_weights(init: PreparationInit, n: int, m: int, gen: torch.Generator):

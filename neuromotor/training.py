@@ -106,19 +106,23 @@ class TrainingConfig:
         prep_init: preparation-network initialization (Table I).
         noise_in_drive: node noise inside the dt/tau factor (True) or eq. (12) as written.
         compliant_tendon: plant with compliant tendons (slower) instead of rigid ones.
+        compile_plant: ``Arm.compile()`` the plant step for the unrecorded rollouts (training
+            and evaluation): compiling takes ~30 s per batch size, then a rollout of 264
+            episodes runs ~3x faster on a 2-core CPU (falls back to eager mode on failure).
     """
 
     learner: NodePerturbationConfig | BPTTConfig = field(default_factory=NodePerturbationConfig)
     network: str = "two-rnn"
     seed: int = 0
-    episodes: int = 200_000
-    eval_every: int = 4_000
+    episodes: int = 300_000
+    eval_every: int = 5_000
     checkpoint_every: int | None = 20_000
     stop_at_error_mm: float | None = None
     exec_init: ExecutionInit = field(default_factory=ExecutionInit.default)
     prep_init: PreparationInit = field(default_factory=PreparationInit)
     noise_in_drive: bool = True
     compliant_tendon: bool = False
+    compile_plant: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.learner, NodePerturbationConfig | BPTTConfig):
@@ -138,7 +142,7 @@ class TrainingConfig:
             raise ValueError(f"exec_init must be an ExecutionInit, got {self.exec_init!r}")
         if not isinstance(self.prep_init, PreparationInit):
             raise ValueError(f"prep_init must be a PreparationInit, got {self.prep_init!r}")
-        for name in ("noise_in_drive", "compliant_tendon"):
+        for name in ("noise_in_drive", "compliant_tendon", "compile_plant"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
 
@@ -246,6 +250,8 @@ def _stream_seed(seed: int, stream: int) -> int:
 def build(config: TrainingConfig) -> Setup:
     """Plant, task, networks (initialized from the seed) and the reacher of a configuration."""
     arm = Arm(tendon=CompliantTendon() if config.compliant_tendon else RigidTendon())
+    if config.compile_plant:
+        arm.compile()
     task = CenterOutTask(arm.kinematics)
     exec_net = ExecutionRNN(config.exec_init, generator=config.seed)
     prep = PreparationRNN(

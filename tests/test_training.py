@@ -5,6 +5,7 @@ These run the paper-sized networks (N = 200, 101 + 270 steps) on tiny budgets.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -117,6 +118,7 @@ def small_run(tmp_path_factory):
         episodes=72,
         eval_every=24,
         seed=1,
+        compile_plant=False,
     )
     return config, out, _quiet(config, out)
 
@@ -167,7 +169,7 @@ def test_existing_run_needs_resume(small_run):
 
 def test_resume_with_another_config_raises(small_run):
     config, out, _ = small_run
-    other = TrainingConfig(learner=config.learner, episodes=72, eval_every=24, seed=2)
+    other = dataclasses.replace(config, seed=2)
     with pytest.raises(ValueError, match="seed"):
         _quiet(other, out, resume=True)
 
@@ -203,7 +205,9 @@ def test_evaluate_rejects_a_bad_targets_file(small_run, tmp_path):
 def test_interrupted_and_resumed_run_ends_with_the_same_weights(
     tmp_path, learner, episodes, stop_after
 ):
-    config = TrainingConfig(learner=learner, episodes=episodes, eval_every=32, seed=4)
+    config = TrainingConfig(
+        learner=learner, episodes=episodes, eval_every=32, seed=4, compile_plant=False
+    )
     straight = _quiet(config, tmp_path / "a", figures=False)
 
     def interrupt(loop):

@@ -128,6 +128,9 @@ class AdamStep:
         lr: Adam step size at the start (weights are dimensionless).
         lr_final: step size at the end of the budget (geometric schedule), or None (constant).
         beta1, beta2, eps: Adam's moment decay rates and denominator floor.
+        J_p_lr_factor: step size of ``J_p`` relative to ``B_p`` and ``b_p`` (Adam moves every
+            coordinate by about the step size, and one of the N x N recurrent weights acts on
+            all N rates, so a smaller factor keeps the noisy J_p coordinates from dominating).
     """
 
     lr: float = 1e-3
@@ -135,9 +138,11 @@ class AdamStep:
     beta1: float = 0.9
     beta2: float = 0.999
     eps: float = 1e-8
+    J_p_lr_factor: float = 1.0
 
     def __post_init__(self) -> None:
         _positive("lr", self.lr)
+        _positive("J_p_lr_factor", self.J_p_lr_factor)
         if self.lr_final is not None:
             _positive("lr_final", self.lr_final)
         for name in ("beta1", "beta2"):
@@ -146,6 +151,9 @@ class AdamStep:
                 raise ValueError(f"{name} must be in [0, 1), got {v!r}")
         _positive("eps", self.eps)
 
+
+DEFAULT_STEP = AdamStep(lr=1e-2, lr_final=1e-3, J_p_lr_factor=0.1)
+"""The default step: Adam, 1e-2 for B_p and b_p and 1e-3 for J_p, decaying 10x over the budget."""
 
 _BASELINES = (RunningBaseline, NoiseFreeBaseline)
 _STEPS = (PlainStep, AdamStep)
@@ -156,8 +164,8 @@ class NodePerturbationConfig:
     """Hyperparameters of node perturbation.
 
     Attributes:
-        sigma: noise standard deviation at the start (Table I: 6, for eq. (12) as written; see
-            ``neuromotor.networks`` for where the noise enters).
+        sigma: noise standard deviation at the start (default 0.1 with the noise inside the
+            dt/tau factor; Table I's 6 is for eq. (12) as written, see ``neuromotor.networks``).
         sigma_final: noise at the end of the budget (geometric schedule), or None (constant).
         baseline: ``NoiseFreeBaseline()`` or ``RunningBaseline(alpha_trace)``.
         step: ``AdamStep(...)`` or ``PlainStep(eta)``.
@@ -168,13 +176,13 @@ class NodePerturbationConfig:
         max_step_norm: clip each update of ``(J_p, B_p, b_p)`` to this norm, or None.
     """
 
-    sigma: float = 1.0
+    sigma: float = 0.1
     sigma_final: float | None = None
     baseline: RunningBaseline | NoiseFreeBaseline = NoiseFreeBaseline()
-    step: PlainStep | AdamStep = AdamStep()
-    noise_draws: int = 8
+    step: PlainStep | AdamStep = DEFAULT_STEP
+    noise_draws: int = 32
     sequential: bool = False
-    antithetic: bool = False
+    antithetic: bool = True
     max_step_norm: float | None = None
 
     def __post_init__(self) -> None:
@@ -262,7 +270,7 @@ def eligibility(
 
 def perturbed_rollout(
     reacher: Reacher, prep_net: nn.Module, targets: torch.Tensor, noise: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Noisy preparation, then the reach; no gradients.
 
     Args:
@@ -327,9 +335,11 @@ class NodePerturbation:
         self.optimizer = None
         if isinstance(config.step, AdamStep):
             s = config.step
-            self.optimizer = torch.optim.Adam(
-                self.params, lr=s.lr, betas=(s.beta1, s.beta2), eps=s.eps
-            )
+            groups = [
+                {"params": [prep_net.J_p], "lr_factor": s.J_p_lr_factor},
+                {"params": [prep_net.B_p, prep_net.b_p], "lr_factor": 1.0},
+            ]
+            self.optimizer = torch.optim.Adam(groups, lr=s.lr, betas=(s.beta1, s.beta2), eps=s.eps)
 
     @property
     def episodes_per_update(self) -> int:
@@ -434,7 +444,7 @@ class NodePerturbation:
                 p.grad = ed[name] * to_grad
             lr = _geometric(c.step.lr, c.step.lr_final, progress)
             for group in self.optimizer.param_groups:
-                group["lr"] = lr
+                group["lr"] = lr * group["lr_factor"]
             self.optimizer.step()
             self.optimizer.zero_grad(set_to_none=True)
             deltas = [p - b for p, b in zip(self.params, before, strict=True)]

@@ -131,6 +131,12 @@ class GeometryFit:
         bra_hinge_width_rad: width of the soft hinges at BRA's kink, rad.
         model_path_jumps: fit TRIlong's two length jumps with smooth steps (True). With False
             TRIlong's length is one polynomial and misses the grid by up to about 2.7 mm.
+        jump_in_moment_arm: let the jump steps enter TRIlong's moment arm (``r = -dL/dq`` of
+            the whole fit). False (default) does what OpenSim does: the path length jumps (its
+            wrap switches surfaces) but the applied torque uses a moment arm without the jump.
+            With True the 3 mm steps smeared over 10 deg add a shoulder moment arm of up to
+            -35 mm (peak -57.7 mm at 55 deg) that OpenSim does not apply; against OpenSim
+            forward simulations crossing 56.3 deg it costs ~3 deg shoulder RMS.
     """
 
     degree: tuple[int, int] = (8, 8)
@@ -139,6 +145,7 @@ class GeometryFit:
     ridge: float = 0.0
     bra_hinge_width_rad: float = 1.0 * _DEG
     model_path_jumps: bool = True
+    jump_in_moment_arm: bool = False
 
     def __post_init__(self) -> None:
         if len(self.degree) != 2 or any(int(d) != d or d < 0 for d in self.degree):
@@ -349,7 +356,10 @@ class MuscleGeometry(nn.Module):
             ds = st * (1.0 - st) * (1.0 / (1.0 - tc) ** 2 + 1.0 / tc**2) / width
             inside = (t > 0.0) & (t < 1.0)
             vals.append(torch.where(inside, st, (t >= 1.0).to(q.dtype)))
-            ders.append(torch.where(inside, ds, torch.zeros_like(ds)))
+            if self.fit.jump_in_moment_arm:
+                ders.append(torch.where(inside, ds, torch.zeros_like(ds)))
+            else:  # the jump is a path discontinuity: no torque from it (as in OpenSim)
+                ders.append(torch.zeros_like(ds))
         if self._hinge_joints:
             j, w = self._hinge_joints, self.hinge_width_rad.to(q.dtype)
             z = (q[..., j] - self.hinge_knot_rad.to(q.dtype)) / w
@@ -396,7 +406,9 @@ class MuscleGeometry(nn.Module):
             Ce = self.extra_coef.to(q.dtype)
             L = L + f @ Ce
             dL = dL + torch.einsum("...e,ej,em->...mj", df, self.extra_joint.to(q.dtype), Ce)
-        return L, -dL  # eqs. (4)-(5): R = -dL/dq
+        # eqs. (4)-(5): R = -dL/dq (of the smooth part only for TRIlong's wrap jumps, unless
+        # fit.jump_in_moment_arm)
+        return L, -dL
 
     def length(self, q: torch.Tensor) -> torch.Tensor:
         """Musculotendon lengths (batch, M), m, at joint angles q (batch, 2), rad."""

@@ -56,7 +56,9 @@ def test_monomial_evaluation_equals_chebyshev_features(cap):
     C = torch.tensor(monomial_coefficients(basis, coef))
     f, df = evaluate_monomial(basis, q, C)
     torch.testing.assert_close(f, phi @ torch.tensor(coef), rtol=1e-10, atol=1e-10)
-    torch.testing.assert_close(df, torch.einsum("bkj,km->bmj", dphi, torch.tensor(coef)), rtol=1e-9, atol=1e-9)
+    torch.testing.assert_close(
+        df, torch.einsum("bkj,km->bmj", dphi, torch.tensor(coef)), rtol=1e-9, atol=1e-9
+    )
     qg = q.clone().requires_grad_(True)
     (g,) = torch.autograd.grad(evaluate_monomial(basis, qg, C)[0].sum(), qg)
     torch.testing.assert_close(g, df.sum(1), rtol=1e-9, atol=1e-9)

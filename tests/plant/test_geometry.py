@@ -135,12 +135,33 @@ def _test_points():
 
 
 @pytest.mark.parametrize("atol", [1e-10])
-def test_moment_arms_are_minus_autograd_gradient(geometry, atol):
+def test_moment_arms_are_minus_autograd_gradient(atol):
+    # with the jump steps in the moment arm, R = -dL/dq exactly for every muscle
+    geometry = MuscleGeometry(fit=GeometryFit(jump_in_moment_arm=True)).double()
     q = _test_points().requires_grad_(True)
     L, R = geometry.length_and_moment_arms(q)
     for m in range(len(MUSCLE_NAMES)):
         (g,) = torch.autograd.grad(L[:, m].sum(), q, retain_graph=True)
         torch.testing.assert_close(-g, R[:, m, :], atol=atol, rtol=0)
+
+
+@pytest.mark.parametrize("atol", [1e-10])
+def test_default_moment_arms_leave_out_only_the_trilong_jumps(geometry, atol):
+    # default: R = -dL/dq for every muscle except TRIlong, whose R is -dL/dq of the fit without
+    # the jump steps (OpenSim's torque ignores its wrap jumps); outside the two jump cells the
+    # two agree
+    q = _test_points().requires_grad_(True)
+    L, R = geometry.length_and_moment_arms(q)
+    tri = MUSCLE_NAMES.index("TRIlong")
+    for m in range(len(MUSCLE_NAMES)):
+        (g,) = torch.autograd.grad(L[:, m].sum(), q, retain_graph=True)
+        if m != tri:
+            torch.testing.assert_close(-g, R[:, m, :], atol=atol, rtol=0)
+            continue
+        sh = q[:, 0].detach() / DEG
+        outside = ~(((sh > 50) & (sh < 60)) | ((sh > 90) & (sh < 100)))
+        torch.testing.assert_close(-g[outside], R[outside, m, :], atol=atol, rtol=0)
+        assert (-g[~outside, 0] - R[~outside, m, 0]).abs().max() > 1e-3  # the jump is left out
 
 
 def test_gradcheck_float64(geometry):

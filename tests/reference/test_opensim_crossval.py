@@ -60,6 +60,8 @@ def _read_case(name: str) -> dict[str, np.ndarray]:
 
 
 def _arm(geometry: str, substeps: int = 1) -> Arm:
+    # "jumps": the default fit (TRIlong's wrap jumps in its length, not in its moment arm);
+    # "no_jumps": one polynomial for TRIlong
     fit = GeometryFit(model_path_jumps=geometry == "jumps")
     return Arm(tendon=CompliantTendon(), substeps=substeps, geometry=MuscleGeometry(fit=fit))
 
@@ -99,12 +101,6 @@ def _saved_case_params():
         configs += [("no_jumps", 2)] if name in SUBSTEP_CASES else []
         for geometry, substeps in configs:
             marks = ()
-            if geometry == "jumps" and name in JUMP_CROSSING:
-                marks = pytest.mark.xfail(
-                    strict=True,
-                    reason="the TRIlong jump in r = -dL/dq adds a shoulder torque OpenSim lacks "
-                    "(measured ~3.1 deg shoulder RMS)",
-                )
             params.append(
                 pytest.param(
                     name, geometry, substeps, 2.0, marks=marks, id=f"{name}-{geometry}-x{substeps}"
