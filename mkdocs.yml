@@ -43,7 +43,9 @@ nav:
   - The plant: plant.md
   - Notation: notation.md
   - Validation against OpenSim: validation.md
+  - The execution network: execution_network.md
   - Performance: performance.md
+  - Deviations from the paper: deviations.md
   - Notebooks:
       - Plant tour: notebooks/01_plant_tour.ipynb
   - API reference: api.md

@@ -215,6 +215,34 @@ def _run_evaluate(args) -> None:
     print(f"wrote {args.out}: {n} targets, mean error {result['mean_error_mm']:.3f} mm")
 
 
+# ---------------------------------------------------------------------------- exec-floor
+def _add_exec_floor(sub) -> None:
+    p = sub.add_parser(
+        "exec-floor", help="best final error per target reachable by optimizing x_e(0) directly"
+    )
+    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--init", choices=["default", "table2"], default="default")
+    p.add_argument("--iterations", type=_positive_int, default=None)
+    p.add_argument("--starts", type=_positive_int, default=1)
+    p.add_argument("--out", required=True, metavar="JSON")
+    p.set_defaults(func=_run_exec_floor)
+
+
+def _run_exec_floor(args) -> None:
+    from .floor import run_exec_floor
+
+    try:
+        result = run_exec_floor(
+            args.seed, args.out, init_name=args.init, iterations=args.iterations, starts=args.starts
+        )
+    except ValueError as exc:
+        raise CLIError(str(exc)) from None
+    print(
+        f"wrote {args.out}: init={args.init} seed={args.seed} "
+        f"mean floor {result['mean_error_mm']:.4f} mm ({result['wall_time_s']:.0f} s)"
+    )
+
+
 # ---------------------------------------------------------------------------- generalize
 def _add_generalize(sub) -> None:
     p = sub.add_parser(
@@ -288,6 +316,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_simulate(sub)
     _add_train(sub)
     _add_evaluate(sub)
+    _add_exec_floor(sub)
     _add_generalize(sub)
     _add_fault_tolerance(sub)
     return parser

@@ -348,13 +348,14 @@ def optimize_initial_states(
         (g,) = torch.autograd.grad(p[c * K : (c + 1) * K, c].sum(), xj, retain_graph=c == 0)
         Jp.append(g[c * K : (c + 1) * K])
     Jp = torch.stack(Jp, -2) / MM  # (K, 2, N), mm per unit
-    with torch.no_grad():
-        loss, err = reacher.score(x_best, targets)
-        speed = reacher.final_hand(x_best)[1].norm(dim=-1)
+    with torch.no_grad():  # as Reacher.score, plus the speed
+        p, v = reacher.final_hand(x_best)
+        loss = reacher.task.loss(p, v, targets)
+        err = reacher.task.final_error_mm(p, targets)
     return FloorResult(
         x_e0=x_best,
         final_error_mm=err,
-        final_speed_mps=speed,
+        final_speed_mps=v.norm(dim=-1),
         loss=loss,
         sensitivity_mm=torch.linalg.matrix_norm(Jp.double(), ord=2).to(Jp.dtype),
         sensitivity_frobenius_mm=torch.linalg.matrix_norm(Jp, ord="fro"),
@@ -384,8 +385,11 @@ def exec_floor(
         seed: seed of the execution network's initialization (``generator=seed``); the extra
             starts draw from ``torch.Generator().manual_seed(seed)`` too, after the network.
         init: an ``ExecutionInit`` or a name of ``EXECUTION_INITS`` ("default", "table2").
-        optimizer, starts, start_std, l2_penalty_mm2, progress: see
-            :func:`optimize_initial_states`.
+        optimizer: see :func:`optimize_initial_states`.
+        starts: see :func:`optimize_initial_states`.
+        start_std: see :func:`optimize_initial_states`.
+        l2_penalty_mm2: see :func:`optimize_initial_states`.
+        progress: see :func:`optimize_initial_states`.
         dtype: dtype of the execution network, hence of the rollouts (float32 by default).
         arm: the plant (``Arm()``, rigid tendons, as ``neuromotor train`` uses by default).
         task: the task (``CenterOutTask(arm.kinematics)`` by default).
@@ -482,7 +486,10 @@ def run_exec_floor(
         out: path of the JSON file to write (its folder is created).
         init_name: "default" or "table2".
         iterations: Levenberg-Marquardt iterations (``LevenbergMarquardt().iterations`` if None).
-        starts, l2_penalty_mm2, execution_steps, progress: as for :func:`exec_floor`.
+        starts: as for :func:`exec_floor`.
+        l2_penalty_mm2: as for :func:`exec_floor`.
+        execution_steps: as for :func:`exec_floor`.
+        progress: as for :func:`exec_floor`.
 
     Returns:
         the dict written (see :func:`exec_floor`).

@@ -6,13 +6,15 @@ import pytest
 import torch
 
 from neuromotor.learning import BPTT, BPTTConfig
-from neuromotor.networks import ExecutionRNN, OneRNN, PreparationRNN
+from neuromotor.networks import ExecutionInit, ExecutionRNN, OneRNN, PreparationRNN
 from neuromotor.plant.arm import Arm
 from neuromotor.rollout import Reacher
 from neuromotor.task import CenterOutTask
 
 F64 = torch.float64
 N, E = 20, 60
+# a fixed execution init that suits N = 20 (independent of ExecutionInit.default())
+SMALL_EXEC = ExecutionInit(spectral_radius=0.99, b_e_bound=0.08, V_e_bound=0.4)
 
 
 @pytest.fixture(scope="module")
@@ -27,7 +29,7 @@ def task64(arm64) -> CenterOutTask:
 
 def _setup(task, arm, one_rnn: bool = False):
     prep = PreparationRNN(generator=0, n_neurons=N, dtype=F64)
-    exe = ExecutionRNN(generator=1, n_neurons=N, dtype=F64)
+    exe = ExecutionRNN(SMALL_EXEC, generator=1, n_neurons=N, dtype=F64)
     net = OneRNN.from_networks(prep, exe) if one_rnn else prep
     return net, Reacher(task, net if one_rnn else exe, arm, execution_steps=E)
 

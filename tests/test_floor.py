@@ -68,7 +68,7 @@ def test_rest_excitation_reads_out_at_rest(level, tol):
 
 @pytest.mark.parametrize(
     "optimizer, factor",
-    [(LevenbergMarquardt(iterations=3), 0.5), (Adam(iterations=4, lr=0.02), 0.95)],
+    [(LevenbergMarquardt(iterations=3), 0.05), (Adam(iterations=4, lr=0.02), 0.3)],
 )
 def test_optimizer_lowers_the_loss_and_reports_a_reevaluation(reacher, task, optimizer, factor):
     targets = _near_targets(task)
@@ -102,7 +102,7 @@ def test_sensitivity_predicts_a_small_perturbation(reacher, task):
             shifts.append((reacher.final_hand(res.x_e0 + dx)[0] - p0).norm(dim=-1) * 1e3)
     rms = torch.stack(shifts).pow(2).mean(0).sqrt()
     predicted = eps * res.sensitivity_frobenius_mm
-    assert torch.allclose(rms, predicted, rtol=0.5, atol=0)
+    assert torch.allclose(rms, predicted, rtol=0.35, atol=0)
 
 
 def test_deterministic_for_a_fixed_seed(reacher, task):

@@ -68,12 +68,16 @@ def test_preparation_normal_entries(prep):
 
 @pytest.mark.parametrize("name", ["J_e", "b_e", "V_e"])
 def test_execution_zero_fraction(execution, name):
+    if name == "b_e" and execution.init.rest_excitation is not None:
+        pytest.skip("b_e is set by the resting point (ExecutionInit.rest_excitation), not drawn")
     frac, tol = _zero_fraction_ok(getattr(execution, name), execution.init.p0)
     assert abs(frac - execution.init.p0) < tol
 
 
 @pytest.mark.parametrize("name, field", [("b_e", "b_e_bound"), ("V_e", "V_e_bound")])
 def test_execution_uniform_entries(execution, name, field):
+    if name == "b_e" and execution.init.rest_excitation is not None:
+        pytest.skip("b_e is set by the resting point (ExecutionInit.rest_excitation), not drawn")
     bound = getattr(execution.init, field)
     v = getattr(execution, name).flatten()
     v = v[v != 0]
@@ -89,18 +93,32 @@ def test_execution_spectral_radius(execution):
     # before the rescaling: circular law, radius ~ std sqrt((1 - p0) N) = 1.18 > 1
     raw = execution.raw_spectral_radius
     assert raw == pytest.approx(0.1 * math.sqrt(0.7 * N), rel=0.1)
-    # the nonzero entries are N(0, 0.1^2) scaled by spectral_radius / raw
-    v = execution.J_e.flatten()
-    v = v[v != 0] * raw / execution.init.spectral_radius
+    # the nonzero off-diagonal entries are N(0, 0.1^2) times one scale c: J_e = k I + c W
+    # (k = self_coupling, 0 for Table II, where c = spectral_radius / raw)
+    J = execution.J_e
+    off = J[~torch.eye(N, dtype=torch.bool)]
+    off = off[off != 0]
+    k = execution.init.self_coupling
+    diag = torch.diagonal(J)
+    # J_e - k I = c W exactly, so c = rho(J_e - k I) / rho(W)
+    c = spectral_radius(J - k * torch.eye(N, dtype=J.dtype)) / raw
+    if k == 0:
+        assert c == pytest.approx(execution.init.spectral_radius / raw, rel=1e-9)
+    else:  # the diagonal is k + c W_ii: the nonzero W_ii follow the same N(0, 0.1^2)
+        w = (diag[diag != k] - k) / c
+        assert abs(float(w.std()) - 0.1) < Z * 0.1 / math.sqrt(2 * w.numel())
+    v = off / c
     assert abs(float(v.std()) - 0.1) < Z * 0.1 / math.sqrt(2 * v.numel())
 
 
 def test_execution_inits():
     t2, d = ExecutionInit.table2(), ExecutionInit.default()
     assert (t2.b_e_bound, t2.V_e_bound, t2.J_e_std, t2.p0) == (0.8, 0.2, 0.1, 0.3)
-    assert d.b_e_bound == pytest.approx(0.1 * t2.b_e_bound)
-    assert d.V_e_bound == pytest.approx(2 * t2.V_e_bound)
-    assert d.spectral_radius < 1
+    assert t2.self_coupling == 0 and t2.rest_excitation is None
+    # the chosen default (docs/execution_network.md): Table II's draws, J_e = 0.8 I + c W at
+    # spectral radius 0.99, and b_e set so the network rests at excitation 0.2
+    assert (d.J_e_std, d.V_e_bound, d.p0) == (0.1, 0.2, 0.3)
+    assert (d.self_coupling, d.rest_excitation, d.spectral_radius) == (0.8, 0.2, 0.99)
 
 
 @pytest.mark.parametrize(
@@ -177,7 +195,9 @@ def test_eq7_two_steps_by_hand(noise_in_drive):
 
 
 def test_eq9_11_one_step_by_hand():
-    e = ExecutionRNN(generator=0, n_neurons=2, n_outputs=2, dtype=torch.float64)
+    e = ExecutionRNN(
+        ExecutionInit.table2(), generator=0, n_neurons=2, n_outputs=2, dtype=torch.float64
+    )
     e.J_e.copy_(torch.tensor([[0.0, 0.5], [-0.5, 0.0]], dtype=torch.float64))
     e.b_e.copy_(torch.tensor([0.2, 0.0], dtype=torch.float64))
     e.V_e.copy_(torch.tensor([[1.0, 1.0], [-3.0, 0.0]], dtype=torch.float64))

@@ -19,13 +19,15 @@ from neuromotor.learning import (
     RunningBaseline,
     eligibility,
 )
-from neuromotor.networks import ExecutionRNN, PreparationRNN
+from neuromotor.networks import ExecutionInit, ExecutionRNN, PreparationRNN
 from neuromotor.plant.arm import Arm
 from neuromotor.rollout import Reacher
 from neuromotor.task import CenterOutTask
 
 F64 = torch.float64
 N, P, E = 20, 20, 60  # small network, short preparation and execution
+# a fixed execution init that suits N = 20 (independent of ExecutionInit.default())
+SMALL_EXEC = ExecutionInit(spectral_radius=0.99, b_e_bound=0.08, V_e_bound=0.4)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +42,7 @@ def task64(arm64) -> CenterOutTask:
 
 def _small(task, arm, seed: int, noise_in_drive: bool = True):
     prep = PreparationRNN(generator=seed, n_neurons=N, dtype=F64, noise_in_drive=noise_in_drive)
-    exe = ExecutionRNN(generator=seed + 10, n_neurons=N, dtype=F64)
+    exe = ExecutionRNN(SMALL_EXEC, generator=seed + 10, n_neurons=N, dtype=F64)
     return prep, Reacher(task, exe, arm, execution_steps=E)
 
 
@@ -106,6 +108,47 @@ def test_mean_update_points_along_autograd_gradient(
     assert out["episodes"] == 2 * draws + 2  # noisy + noise-free baseline rollouts
     delta = _flat(learner.params) - before
     assert _cos(delta, -grad) > min_cos
+
+
+def test_error_scaled_noise_keeps_the_estimate_unbiased(task64, arm64):
+    """Per-target sigma (0.01 and 0.002 here): the Adam gradient estimate still points along
+    the exact gradient (the 1 / sigma_b^2 weights put every target on the same scale)."""
+    prep, reacher = _small(task64, arm64, 2)
+    targets = task64.targets(dtype=F64)[[1, 6]]
+    x0 = prep.final_state(task64.input(targets), steps=P)
+    loss = reacher.loss_from_initial_states(x0, targets).mean()
+    grad = _flat(torch.autograd.grad(loss, [prep.J_p, prep.B_p, prep.b_p]))
+    cfg = NodePerturbationConfig(
+        sigma=0.01, noise_draws=128, step=AdamStep(lr=1e-3), sigma_reference_mm=10.0
+    )
+    learner = NodePerturbation(
+        cfg, prep, reacher, targets, torch.Generator().manual_seed(5), preparation_steps=P
+    )
+    learner.last_error_mm = torch.tensor([10.0, 2.0], dtype=F64)
+    torch.testing.assert_close(
+        learner.target_sigmas(0.0), torch.tensor([0.01, 0.002], dtype=F64), rtol=1e-12, atol=0
+    )
+    learner.optimizer.step = lambda: None  # keep the estimate in .grad, weights unchanged
+    learner.optimizer.zero_grad = lambda set_to_none=True: None
+    learner.step(0.0)
+    estimate = _flat([p.grad for p in learner.params])
+    assert _cos(estimate, grad) > 0.5
+    assert learner.last_error_mm.shape == (2,)  # updated from the noise-free rollouts
+
+
+@pytest.mark.parametrize(
+    "errors, want", [([20.0, 5.0, 1e-4], [0.1, 0.05, 1e-3]), ([10.0, 1.0, 0.5], [0.1, 0.01, 5e-3])]
+)
+def test_target_sigmas_scale_with_the_error(task64, arm64, errors, want):
+    prep, reacher = _small(task64, arm64, 0)
+    targets = task64.targets(dtype=F64)[:3]
+    cfg = NodePerturbationConfig(sigma=0.1, sigma_reference_mm=10.0, sigma_min=1e-3)
+    learner = NodePerturbation(cfg, prep, reacher, targets, torch.Generator(), preparation_steps=P)
+    assert torch.equal(learner.target_sigmas(0.0), torch.full((3,), 0.1, dtype=F64))  # no errors
+    learner.last_error_mm = torch.tensor(errors, dtype=F64)
+    torch.testing.assert_close(
+        learner.target_sigmas(0.0), torch.tensor(want, dtype=F64), rtol=1e-12, atol=0
+    )
 
 
 def test_adam_step_takes_the_sign_of_the_estimate(task64, arm64):
@@ -225,6 +268,9 @@ def test_state_dict_round_trip_continues_identically(task64, arm64):
         ({"baseline": "running"}, "baseline"),
         ({"step": 0.1}, "step"),
         ({"max_step_norm": 0.0}, "max_step_norm"),
+        ({"sigma_reference_mm": 10.0, "baseline": RunningBaseline()}, "NoiseFreeBaseline"),
+        ({"sigma_reference_mm": -1.0}, "sigma_reference_mm"),
+        ({"sigma_min": 0.0}, "sigma_min"),
     ],
 )
 def test_bad_config_raises(kwargs, match):

@@ -174,6 +174,12 @@ class NodePerturbationConfig:
             ``RunningBaseline`` and ignores ``noise_draws`` and ``antithetic``.
         antithetic: draw noise in ``+gamma, -gamma`` pairs (``noise_draws`` must be even).
         max_step_norm: clip each update of ``(J_p, B_p, b_p)`` to this norm, or None.
+        sigma_reference_mm: error-scaled noise (needs ``NoiseFreeBaseline``): the noise of
+            target k is ``sigma_k = clip(sigma * err_k / sigma_reference_mm, sigma_min, sigma)``
+            with ``err_k`` its noise-free final error (mm) at the previous update, so that the
+            hand displacement the noise causes stays proportional to the error left (None:
+            the same sigma for every target).
+        sigma_min: lower bound of the error-scaled noise.
     """
 
     sigma: float = 0.1
@@ -184,9 +190,19 @@ class NodePerturbationConfig:
     sequential: bool = False
     antithetic: bool = True
     max_step_norm: float | None = None
+    sigma_reference_mm: float | None = None
+    sigma_min: float = 1e-3
 
     def __post_init__(self) -> None:
         _positive("sigma", self.sigma)
+        _positive("sigma_min", self.sigma_min)
+        if self.sigma_reference_mm is not None:
+            _positive("sigma_reference_mm", self.sigma_reference_mm)
+            if not isinstance(self.baseline, NoiseFreeBaseline) or self.sequential:
+                raise ValueError(
+                    "sigma_reference_mm (error-scaled noise) needs NoiseFreeBaseline in batched "
+                    "mode: the errors come from the noise-free rollouts"
+                )
         if self.sigma_final is not None:
             _positive("sigma_final", self.sigma_final)
         if not isinstance(self.baseline, _BASELINES):
@@ -332,6 +348,7 @@ class NodePerturbation:
         self.R0 = torch.zeros(n, dtype=ref.dtype)  # RunningBaseline state, eq. (14)
         self.R0_set = torch.zeros(n, dtype=torch.bool)
         self.next_target = 0  # sequential mode: targets in turn
+        self.last_error_mm: torch.Tensor | None = None  # noise-free errors, previous update
         self.optimizer = None
         if isinstance(config.step, AdamStep):
             s = config.step
@@ -350,11 +367,23 @@ class NodePerturbation:
         n = self.targets.shape[0]
         return n * c.noise_draws + (n if isinstance(c.baseline, NoiseFreeBaseline) else 0)
 
-    def _draw(self, T: int, B: int, sigma: float) -> torch.Tensor:
+    def _draw(self, T: int, sigma: torch.Tensor) -> torch.Tensor:
+        """Noise (T, B, N) with std sigma[b] (B,) for episode b."""
         ref = self.net.J_p
-        shape = (T, B, self.net.n_neurons)
+        shape = (T, sigma.shape[0], self.net.n_neurons)
         g = torch.randn(shape, generator=self.generator, dtype=ref.dtype)
-        return (g * sigma).to(ref.device)
+        return (g * sigma[None, :, None]).to(ref.device)
+
+    def target_sigmas(self, progress: float) -> torch.Tensor:
+        """Noise std per target (n_targets,) at ``progress`` (see ``sigma_reference_mm``)."""
+        c = self.config
+        sigma = c.sigma_at(progress)
+        n = self.targets.shape[0]
+        full = torch.full((n,), sigma, dtype=self.net.J_p.dtype)
+        if c.sigma_reference_mm is None or self.last_error_mm is None:
+            return full
+        scaled = sigma * self.last_error_mm.to(full.dtype) / c.sigma_reference_mm
+        return scaled.clamp(min=min(c.sigma_min, sigma), max=sigma)
 
     def step(self, progress: float) -> dict:
         """One update. ``progress`` in [0, 1] is the fraction of the budget spent (schedules).
@@ -366,22 +395,22 @@ class NodePerturbation:
             ``sigma``, ``step_norm``.
         """
         c = self.config
-        sigma = c.sigma_at(progress)
+        sig_k = self.target_sigmas(progress)
         n = self.targets.shape[0]
         T = self.preparation_steps
         if c.sequential:
             idx = torch.tensor([self.next_target])
             self.next_target = (self.next_target + 1) % n
-            noise = self._draw(T, 1, sigma)
+            noise = self._draw(T, sig_k[idx])
             n_noisy = 1
         else:
             K = c.noise_draws
             idx = torch.arange(n).repeat(K)  # draw-major: b = k n + target
             if c.antithetic:
-                half = self._draw(T, n * K // 2, sigma)
-                noise = torch.cat([half, -half], dim=1)
+                half = self._draw(T, sig_k[idx[: n * K // 2]])
+                noise = torch.cat([half, -half], dim=1)  # pair b, b + nK/2: the same target
             else:
-                noise = self._draw(T, n * K, sigma)
+                noise = self._draw(T, sig_k[idx])
             n_noisy = n * K
             if isinstance(c.baseline, NoiseFreeBaseline):
                 idx = torch.cat([idx, torch.arange(n)])
@@ -402,15 +431,21 @@ class NodePerturbation:
             self._update_running(tgt, R[:n_noisy].detach())
         adv = torch.where(valid, R[:n_noisy] - R0, torch.zeros_like(R0))  # R - R0, eq. (13)
         w = torch.zeros_like(R)
-        w[:n_noisy] = adv / n_noisy
-        e = eligibility(noise, x_p, u, w)  # mean_b (R_b - R0_b) e_b
-        step_norm = self._apply(e, sigma, progress)
+        if isinstance(c.step, PlainStep):
+            w[:n_noisy] = adv / n_noisy  # the paper's mean_b (R_b - R0_b) e_b, eqs. (15)-(17)
+        else:  # -w_b e_b sums to the estimate of dL/dW: E[(R - R0) e] = sigma_b^2 ... dR/dW
+            gain = self.net.noise_gain / self.net.alpha
+            w[:n_noisy] = -adv * gain / (n_noisy * sig_k[idx[:n_noisy]] ** 2)
+        e = eligibility(noise, x_p, u, w)
+        step_norm = self._apply(e, progress)
+        if noise_free_mm is not None:
+            self.last_error_mm = noise_free_mm.detach().clone()
         return {
             "episodes": len(idx),
             "loss": float(loss[:n_noisy].mean()),
             "noise_free_loss": noise_free,
             "noise_free_error_mm": noise_free_mm,
-            "sigma": sigma,
+            "sigma": float(sig_k.mean()),
             "step_norm": step_norm,
         }
 
@@ -425,7 +460,7 @@ class NodePerturbation:
         self.R0 = torch.where(seen, new, self.R0)
         self.R0_set = self.R0_set | seen
 
-    def _apply(self, e: Eligibility, sigma: float, progress: float) -> float:
+    def _apply(self, e: Eligibility, progress: float) -> float:
         c = self.config
         ed = e.as_dict()
         with torch.no_grad():
@@ -437,11 +472,10 @@ class NodePerturbation:
                 for p, d in zip(self.params, deltas, strict=True):
                     p.add_(d, alpha=scale)
                 return norm * scale
-            # Adam on g = -mean (R - R0) e * gain / (sigma^2 dt/tau), an estimate of dL/dW
-            to_grad = -self.net.noise_gain / (sigma**2 * self.net.alpha)
+            # Adam on g = -mean_b (R_b - R0_b) e_b gain / (sigma_b^2 dt/tau), estimating dL/dW
             before = [p.detach().clone() for p in self.params]
             for p, name in zip(self.params, _PARAMS, strict=True):
-                p.grad = ed[name] * to_grad
+                p.grad = ed[name].clone()
             lr = _geometric(c.step.lr, c.step.lr_final, progress)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr * group["lr_factor"]
@@ -462,6 +496,7 @@ class NodePerturbation:
             "R0": self.R0.clone(),
             "R0_set": self.R0_set.clone(),
             "next_target": self.next_target,
+            "last_error_mm": None if self.last_error_mm is None else self.last_error_mm.clone(),
             "optimizer": None
             if self.optimizer is None
             else copy.deepcopy(self.optimizer.state_dict()),
@@ -482,6 +517,8 @@ class NodePerturbation:
             self.R0 = R0.to(self.R0.dtype).clone()
             self.R0_set = R0_set.to(torch.bool).clone()
             self.next_target = int(state["next_target"])
+            last = state["last_error_mm"]
+            self.last_error_mm = None if last is None else last.clone()
             if self.optimizer is not None:
                 self.optimizer.load_state_dict(state["optimizer"])
             self.generator.set_state(state["generator"])
