@@ -12,6 +12,7 @@ plant with ``--compile``), then ``--updates`` timed ones.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -19,15 +20,7 @@ import time
 
 import torch
 
-from neuromotor.learning import (
-    BPTT,
-    AdamStep,
-    BPTTConfig,
-    NodePerturbation,
-    NodePerturbationConfig,
-    PlainStep,
-    RunningBaseline,
-)
+from neuromotor.learning import BPTT, BPTTConfig, NodePerturbation, NodePerturbationConfig
 from neuromotor.training import TrainingConfig, build
 
 
@@ -86,14 +79,12 @@ def main(argv=None) -> dict:
         return torch.Generator().manual_seed(0)
 
     for K in args.draws:
-        cfg = NodePerturbationConfig(noise_draws=K, step=AdamStep())
+        cfg = dataclasses.replace(NodePerturbationConfig.default(), noise_draws=K)
         run(
             f"node-perturbation batched K={K}",
             lambda s, cfg=cfg: NodePerturbation(cfg, s.net, s.reacher, s.targets, gen()),
         )
-    seq = NodePerturbationConfig(
-        step=PlainStep(eta=0.02), baseline=RunningBaseline(), sequential=True
-    )
+    seq = NodePerturbationConfig.paper()
     run(
         "node-perturbation sequential",
         lambda s: NodePerturbation(seq, s.net, s.reacher, s.targets, gen()),

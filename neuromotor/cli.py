@@ -117,11 +117,15 @@ def _run_simulate(args) -> None:
         table = trajectory_table(traj, arm.muscle_names, args.report_every, args.dt)
     except ValueError as exc:
         raise CLIError(str(exc)) from None
+    from pathlib import Path
+
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     write_table_csv(table, args.out)
     print(f"wrote {args.out} ({len(table['time_s'])} rows, tendon={args.tendon})")
     if args.plot:
         from .plotting import plot_simulation
 
+        Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         plot_simulation(table, arm.muscle_names, args.plot)
         print(f"wrote {args.plot}")
 

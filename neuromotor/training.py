@@ -91,7 +91,8 @@ class TrainingConfig:
     """Everything a training run depends on (serialized to JSON in the checkpoint and metrics).
 
     Attributes:
-        learner: ``NodePerturbationConfig(...)`` or ``BPTTConfig(...)``.
+        learner: ``NodePerturbationConfig(...)`` (``NodePerturbationConfig.default()``, the
+            tuned batched rule, by default) or ``BPTTConfig(...)``.
         network: ``"two-rnn"`` (preparation + fixed execution network) or ``"one-rnn"``
             (``OneRNN``: one recurrent matrix for both stages, Sec. IV-A-4).
         seed: seeds the execution network (``generator=seed``), the preparation network and the
@@ -111,7 +112,9 @@ class TrainingConfig:
             episodes runs ~3x faster on a 2-core CPU (falls back to eager mode on failure).
     """
 
-    learner: NodePerturbationConfig | BPTTConfig = field(default_factory=NodePerturbationConfig)
+    learner: NodePerturbationConfig | BPTTConfig = field(
+        default_factory=NodePerturbationConfig.default
+    )
     network: str = "two-rnn"
     seed: int = 0
     episodes: int = 300_000
@@ -157,7 +160,7 @@ class TrainingConfig:
     ) -> TrainingConfig:
         """The default configuration of ``method`` (``"node-perturbation"`` or ``"bptt"``)."""
         if method == "node-perturbation":
-            learner = NodePerturbationConfig()
+            learner = NodePerturbationConfig.default()
         elif method == "bptt":
             learner = BPTTConfig()
         else:

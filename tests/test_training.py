@@ -32,7 +32,7 @@ from neuromotor.training import (
     train,
 )
 
-TINY_NP = NodePerturbationConfig(sigma=1.0, step=AdamStep(lr=3e-3), noise_draws=1)
+TINY_NP = NodePerturbationConfig(sigma=1.0, step=AdamStep(lr=3e-3), noise_draws=2)
 SEQUENTIAL = NodePerturbationConfig(
     sigma=1.0, step=PlainStep(eta=0.05), baseline=RunningBaseline(0.33), sequential=True
 )
@@ -109,15 +109,29 @@ def test_one_rnn_starts_from_the_two_rnn_pair():
     assert torch.equal(one.net.B_p, two.net.B_p)
 
 
+def test_one_rnn_run_updates_the_shared_recurrent_weights(tmp_path):
+    config = TrainingConfig(
+        learner=TINY_NP, network="one-rnn", episodes=24, eval_every=24, compile_plant=False
+    )
+    metrics = _quiet(config, tmp_path, figures=False)
+    assert metrics["network"] == "one-rnn" and metrics["episodes"] == 24
+    _, ckpt = load_checkpoint(tmp_path)
+    start = build(config)
+    assert not torch.equal(ckpt["network"]["J_p"], start.net.J_p)  # J = J_p = J_e learned
+    assert torch.equal(ckpt["network"]["V_e"], start.net.V_e)  # the readout stays fixed
+
+
 # ---------------------------------------------------------------------- a small run
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("run")
     config = TrainingConfig(
-        learner=NodePerturbationConfig(sigma=1.0, step=AdamStep(lr=3e-3), noise_draws=2),
-        episodes=72,
-        eval_every=24,
-        seed=1,
+        learner=NodePerturbationConfig(
+            sigma=0.1, step=AdamStep(lr=1e-2, J_p_lr_factor=0.1), noise_draws=2
+        ),
+        episodes=240,
+        eval_every=120,
+        seed=2,
         compile_plant=False,
     )
     return config, out, _quiet(config, out)
@@ -125,17 +139,17 @@ def small_run(tmp_path_factory):
 
 def test_small_run_lowers_the_loss_and_writes_metrics(small_run):
     config, out, metrics = small_run
-    assert metrics["episodes"] == 72 and metrics["updates"] == 3  # 8 x (2 noisy + 1 noise-free)
+    assert metrics["episodes"] == 240 and metrics["updates"] == 10  # 8 x (2 noisy + 1 free)
     curve = metrics["loss_curve"]
-    assert [e for e, _ in curve] == [0, 24, 48, 72]
-    assert curve[-1][1] < 0.9 * curve[0][1]
+    assert [e for e, _ in curve] == [0, 120, 240]
+    assert curve[-1][1] < 0.75 * curve[0][1]
     assert json.loads((out / "metrics.json").read_text()) == json.loads(json.dumps(metrics))
     err = metrics["final_error_mm"]
     assert len(err) == 8 and len(metrics["targets_m"]) == 8
     assert metrics["mean_error_mm"] == pytest.approx(sum(err) / 8, rel=1e-6)
     std = math.sqrt(sum((e - metrics["mean_error_mm"]) ** 2 for e in err) / 8)
     assert metrics["std_error_mm"] == pytest.approx(std, rel=1e-4)
-    assert metrics["seed"] == 1 and metrics["wall_time_s"] > 0
+    assert metrics["seed"] == 2 and metrics["wall_time_s"] > 0
     assert metrics["exec_floor_mm"] is None
     assert {"J_p_fro", "x0_mean_norm"} <= set(metrics["norms"])
     for name in ("fig4_learning.png", "fig5_potentials.png", "checkpoint.pt"):
@@ -146,7 +160,7 @@ def test_checkpoint_round_trip_and_evaluate(small_run, tmp_path):
     config, out, metrics = small_run
     stored, ckpt = load_checkpoint(out)
     assert stored == config and load_config(out) == config
-    assert ckpt["loop"]["episodes"] == 72
+    assert ckpt["loop"]["episodes"] == 240
     # evaluate on A-H written as x_m,y_m reproduces the run's final errors
     csv = tmp_path / "targets.csv"
     csv.write_text("x_m,y_m\n" + "".join(f"{x!r},{y!r}\n" for x, y in metrics["targets_m"]))
@@ -169,7 +183,7 @@ def test_existing_run_needs_resume(small_run):
 
 def test_resume_with_another_config_raises(small_run):
     config, out, _ = small_run
-    other = dataclasses.replace(config, seed=2)
+    other = dataclasses.replace(config, seed=3)
     with pytest.raises(ValueError, match="seed"):
         _quiet(other, out, resume=True)
 
@@ -197,7 +211,7 @@ def test_evaluate_rejects_a_bad_targets_file(small_run, tmp_path):
 @pytest.mark.parametrize(
     "learner, episodes, stop_after",
     [
-        (TINY_NP, 64, 2),
+        (TINY_NP, 72, 2),
         (SEQUENTIAL, 4, 2),
         pytest.param(BPTTConfig(lr=1e-3), 16, 1, marks=pytest.mark.slow),
     ],

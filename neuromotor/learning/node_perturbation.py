@@ -30,15 +30,27 @@ Antithetic draws (option): noise comes in pairs ``+gamma, -gamma``; with the noi
 the pair's ``R - R0`` terms of even order in gamma cancel in the estimate, which matters once the
 reach error is comparable to the spread the noise causes.
 
+Error-scaled noise (option ``sigma_reference_mm``): the noise of target k is
+``sigma_k = clip(sigma err_k / sigma_reference_mm, sigma_min, sigma)``, ``err_k`` its noise-free
+error at the previous update. The hand displacement a noise draw causes is proportional to sigma
+(about 9 mm at sigma = 0.1 for a trained network); once it exceeds the error left, the reward
+differences are dominated by terms beyond first order and the estimate gets noisy, so a fixed
+sigma that explores well early stalls late. Per-episode sigmas keep the estimate unbiased: each
+episode's eligibility is divided by its own ``sigma_b^2``.
+
 Steps: with the eligibility scaled to the gradient's units,
-``g = -mean_b (R_b - R0_b) e_b * gain / (sigma^2 dt/tau)`` is an estimate of ``dL/dW`` (first
+``g = -mean_b (R_b - R0_b) e_b gain / (sigma_b^2 dt/tau)`` is an estimate of ``dL/dW`` (first
 order in sigma; ``gain`` = how gamma enters x_t, ``PreparationRNN.noise_gain``). ``PlainStep``
 applies the paper's rule ``dW = eta mean_b (R_b - R0_b) e_b`` (eqs. 15-17); ``AdamStep`` feeds
 ``g`` to ``torch.optim.Adam``, whose per-parameter normalization makes the step size independent
-of the loss scale (the loss falls from ~0.05 m^2 to ~1e-6 m^2 over training, so a fixed ``eta``
+of the loss scale (the loss falls from ~0.05 m^2 to ~3e-5 m^2 over training, so a fixed ``eta``
 that works early is far too small late), and whose momentum averages the estimate's noise over
-about ``1 / (1 - beta1)`` updates. Either step is optionally clipped to a maximum norm (over
-``J_p, B_p, b_p`` together) so that a rare large reward fluctuation cannot inflate ``||J_p||``.
+about ``1 / (1 - beta1)`` updates. ``J_p`` takes a 10x smaller Adam step than ``B_p, b_p`` by
+default: with a noisy estimate every Adam coordinate moves by about the step size, and one
+recurrent weight acts on all N rates, so equal steps made ``||x_e(0)||`` grow and the error
+stall (short runs: 50-70 mm instead of 4-8 mm after ~80k episodes). Either step is optionally
+clipped to a maximum norm (over ``J_p, B_p, b_p`` together) so that a rare large reward
+fluctuation cannot inflate ``||J_p||``.
 """
 
 from __future__ import annotations
@@ -152,8 +164,8 @@ class AdamStep:
         _positive("eps", self.eps)
 
 
-DEFAULT_STEP = AdamStep(lr=1e-2, lr_final=1e-3, J_p_lr_factor=0.1)
-"""The default step: Adam, 1e-2 for B_p and b_p and 1e-3 for J_p, decaying 10x over the budget."""
+DEFAULT_STEP = AdamStep(lr=1e-2, lr_final=3e-3, J_p_lr_factor=0.1)
+"""The default step: Adam, 1e-2 for B_p and b_p and 1e-3 for J_p, decaying 3.3x over the budget."""
 
 _BASELINES = (RunningBaseline, NoiseFreeBaseline)
 _STEPS = (PlainStep, AdamStep)
@@ -224,6 +236,36 @@ class NodePerturbationConfig:
             raise ValueError(f"antithetic draws need an even noise_draws, got {self.noise_draws}")
         if self.max_step_norm is not None:
             _positive("max_step_norm", self.max_step_norm)
+
+    @classmethod
+    def default(cls) -> NodePerturbationConfig:
+        """The tuned batched rule (the default of ``neuromotor train``).
+
+        8 targets x 32 antithetic draws + 8 noise-free baseline rollouts per update (264
+        episodes), sigma = 0.1 inside dt/tau scaled down with each target's error
+        (``sigma_reference_mm = 10``), Adam at 1e-2 for ``B_p, b_p`` and 1e-3 for ``J_p``,
+        both decaying to 0.3x over the budget (``DEFAULT_STEP``).
+        """
+        return cls(
+            sigma=0.1,
+            baseline=NoiseFreeBaseline(),
+            step=DEFAULT_STEP,
+            noise_draws=32,
+            antithetic=True,
+            sigma_reference_mm=10.0,
+            sigma_min=1e-3,
+        )
+
+    @classmethod
+    def paper(cls, eta: float = 0.02, sigma: float = 1.0) -> NodePerturbationConfig:
+        """The paper's rule: one episode (targets in turn), one plain update, eq. (14) baseline."""
+        return cls(
+            sigma=sigma,
+            baseline=RunningBaseline(0.33),
+            step=PlainStep(eta=eta),
+            sequential=True,
+            antithetic=False,
+        )
 
     def sigma_at(self, progress: float) -> float:
         """Noise std at ``progress`` in [0, 1] of the budget (geometric interpolation)."""
