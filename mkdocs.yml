@@ -39,13 +39,22 @@ plugins:
 nav:
   - Home: index.md
   - Installation: installation.md
+  - Concepts: concepts.md
   - Architecture: architecture.md
   - The plant: plant.md
   - Notation: notation.md
   - Validation against OpenSim: validation.md
   - The execution network: execution_network.md
+  - Motion learning: learning.md
+  - Experiments:
+      - Motion learning (Figs. 4-7): experiments/motion_learning.md
+      - Rapid generalization (Figs. 8-11): experiments/generalization.md
+      - Fault tolerance (Fig. 12): experiments/fault_tolerance.md
+      - Results of a full run: results.md
   - Performance: performance.md
   - Deviations from the paper: deviations.md
   - Notebooks:
       - Plant tour: notebooks/01_plant_tour.ipynb
+      - Gradients vs perturbation: notebooks/02_gradients_vs_perturbation.ipynb
+      - Rapid generalization: notebooks/03_rapid_generalization.ipynb
   - API reference: api.md

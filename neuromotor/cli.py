@@ -1,6 +1,8 @@
 """The ``neuromotor`` command line. Degrees and millimetres here; SI inside.
 
-Every bad input exits with status 2 and one line on stderr naming the value and what is allowed.
+Every bad input exits with status 2 and one line on stderr naming the value and what is allowed:
+the library raises ``ValueError`` for bad input, and ``main`` prints its message (so the commands
+need no handlers of their own).
 """
 
 from __future__ import annotations
@@ -101,22 +103,19 @@ def _run_simulate(args) -> None:
     a_min = float(arm.muscles.minimum_activation.min())
     if not (a_min <= args.a0 <= 1):
         raise CLIError(f"--a0 must be in [{a_min:g}, 1], got {args.a0}")
-    try:
-        if args.excitations_csv:
-            schedule = read_excitations_csv(args.excitations_csv, arm.muscle_names)
-        else:
-            schedule = constant_excitations(arm, dict(args.excitation))
-        traj = simulate(
-            arm,
-            [v * DEG for v in args.q0],
-            [v * DEG for v in args.qd0],
-            args.a0,
-            schedule,
-            args.duration,
-        )
-        table = trajectory_table(traj, arm.muscle_names, args.report_every, args.dt)
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
+    if args.excitations_csv:
+        schedule = read_excitations_csv(args.excitations_csv, arm.muscle_names)
+    else:
+        schedule = constant_excitations(arm, dict(args.excitation))
+    traj = simulate(
+        arm,
+        [v * DEG for v in args.q0],
+        [v * DEG for v in args.qd0],
+        args.a0,
+        schedule,
+        args.duration,
+    )
+    table = trajectory_table(traj, arm.muscle_names, args.report_every, args.dt)
     from pathlib import Path
 
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -160,7 +159,24 @@ def _add_train(sub) -> None:
     p.add_argument("--out", metavar="DIR", help="run directory (checkpoint, metrics, figures)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_threads(p)
     p.set_defaults(func=_run_train)
+
+
+def _add_threads(p) -> None:
+    p.add_argument(
+        "--threads",
+        type=_positive_int,
+        default=1,
+        help="torch threads (default 1: the fastest on a 2-core CPU, and the same numbers on "
+        "every machine)",
+    )
+
+
+def _set_threads(n: int) -> None:
+    import torch
+
+    torch.set_num_threads(n)
 
 
 def _run_train(args) -> None:
@@ -171,10 +187,7 @@ def _run_train(args) -> None:
     if args.resume:
         if args.out and args.out != args.resume:
             raise CLIError("--resume DIR continues DIR; do not also give a different --out")
-        try:
-            config = load_config(args.resume)
-        except ValueError as exc:
-            raise CLIError(str(exc)) from None
+        config = load_config(args.resume)
         out, resume = args.resume, True
     else:
         if not args.out:
@@ -182,19 +195,18 @@ def _run_train(args) -> None:
         changes = {"seed": args.seed}
         if args.episodes is not None:
             changes["episodes"] = args.episodes
-        try:
-            config = TrainingConfig.make(args.method, args.network, **changes)
-        except ValueError as exc:
-            raise CLIError(str(exc)) from None
+        config = TrainingConfig.make(args.method, args.network, **changes)
         out, resume = args.out, False
-    print(f"neuromotor train: method={config.method} network={config.network} seed={config.seed}")
+    _set_threads(args.threads)
+    print(
+        f"neuromotor train: method={config.method} network={config.network} seed={config.seed} "
+        f"episodes={config.episodes} threads={args.threads}"
+    )
     try:
         metrics = train(config, out, resume=resume, progress=not args.no_progress)
     except TrainingInterrupted as exc:
         print(f"interrupted: {exc}; resume with: neuromotor train --resume {out}")
         raise SystemExit(130) from None
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
     summary = {k: metrics[k] for k in ("seed", "episodes", "mean_error_mm", "wall_time_s")}
     print(json.dumps(summary))
 
@@ -211,10 +223,7 @@ def _add_evaluate(sub) -> None:
 def _run_evaluate(args) -> None:
     from .evaluation import evaluate
 
-    try:
-        result = evaluate(args.checkpoint, args.targets_file, args.out, figure=args.plot)
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
+    result = evaluate(args.checkpoint, args.targets_file, args.out, figure=args.plot)
     n = len(result["final_error_mm"])
     print(f"wrote {args.out}: {n} targets, mean error {result['mean_error_mm']:.3f} mm")
 
@@ -235,12 +244,9 @@ def _add_exec_floor(sub) -> None:
 def _run_exec_floor(args) -> None:
     from .floor import run_exec_floor
 
-    try:
-        result = run_exec_floor(
-            args.seed, args.out, init_name=args.init, iterations=args.iterations, starts=args.starts
-        )
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
+    result = run_exec_floor(
+        args.seed, args.out, init_name=args.init, iterations=args.iterations, starts=args.starts
+    )
     print(
         f"wrote {args.out}: init={args.init} seed={args.seed} "
         f"mean floor {result['mean_error_mm']:.4f} mm ({result['wall_time_s']:.0f} s)"
@@ -257,7 +263,7 @@ def _add_generalize(sub) -> None:
     p.add_argument("--iterations", type=_positive_int, default=10)
     p.add_argument("--popsize", type=_positive_int, default=10)
     p.add_argument("--latent-dim", type=_positive_int, default=2)
-    p.add_argument("--init", choices=["idw", "random"], default="idw")
+    p.add_argument("--init", choices=["idw", "random", "mean"], default="idw")
     p.add_argument(
         "--basis", default="all", help="learned targets spanning the space: all, A,C,E,G or B,D,F,H"
     )
@@ -270,21 +276,18 @@ def _add_generalize(sub) -> None:
 def _run_generalize(args) -> None:
     from .generalization.experiment import generalize
 
-    try:
-        result = generalize(
-            args.checkpoint,
-            args.targets_file,
-            args.out,
-            iterations=args.iterations,
-            popsize=args.popsize,
-            latent_dim=args.latent_dim,
-            init=args.init,
-            basis=args.basis,
-            seed=args.seed,
-            sigma0=args.sigma0,
-        )
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
+    result = generalize(
+        args.checkpoint,
+        args.targets_file,
+        args.out,
+        iterations=args.iterations,
+        popsize=args.popsize,
+        latent_dim=args.latent_dim,
+        init=args.init,
+        basis=args.basis,
+        seed=args.seed,
+        sigma0=args.sigma0,
+    )
     print(
         f"wrote {args.out}/results.json: mean error {result['mean_error_mm']:.3f} mm "
         f"(seed {result['seed']}, {result['wall_time_s']:.1f} s)"
@@ -304,12 +307,42 @@ def _run_fault_tolerance(args) -> None:
 
     if args.horizon is not None and not args.horizon > 0:
         raise CLIError(f"--horizon must be positive (s), got {args.horizon}")
-    try:
-        result = fault_tolerance(args.checkpoint, args.out, horizon_s=args.horizon)
-    except ValueError as exc:
-        raise CLIError(str(exc)) from None
+    result = fault_tolerance(args.checkpoint, args.out, horizon_s=args.horizon)
     rho = {k: round(v["rho"], 3) for k, v in result["spearman"].items()}
     print(f"wrote {args.out}/results.json: Spearman rho per noise norm {rho}")
+
+
+# ---------------------------------------------------------------------------- reproduce
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser("reproduce", help="every experiment of the paper's Section IV")
+    p.add_argument(
+        "--out", required=True, metavar="DIR", help="run directory (an old one continues)"
+    )
+    p.add_argument("--quick", action="store_true", help="reduced run (one seed, small budgets)")
+    p.add_argument("--device", default="cpu", help="torch device of the runs (cpu, cuda)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=_run_reproduce)
+
+
+def _run_reproduce(args) -> None:
+    import torch
+
+    from .reproduce import reproduce
+    from .training import TrainingInterrupted
+
+    try:
+        device = torch.device(args.device)
+    except RuntimeError:
+        raise CLIError(
+            f"--device must be a torch device (cpu, cuda), got {args.device!r}"
+        ) from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise CLIError("--device cuda: no CUDA device is available to this torch build")
+    try:
+        reproduce(args.out, quick=args.quick, device=device, progress=not args.no_progress)
+    except TrainingInterrupted as exc:
+        print(f"interrupted: {exc}; continue with the same command")
+        raise SystemExit(130) from None
 
 
 # ---------------------------------------------------------------------------- main
@@ -323,6 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_exec_floor(sub)
     _add_generalize(sub)
     _add_fault_tolerance(sub)
+    _add_reproduce(sub)
     return parser
 
 
@@ -331,7 +365,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         args.func(args)
-    except CLIError as exc:
+    except (CLIError, ValueError) as exc:
         print(f"neuromotor: error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -19,14 +19,18 @@ from .training import CHECKPOINT, build, load_checkpoint, noise_free_evaluation
 __all__ = ["evaluate", "load_trained"]
 
 
-def load_trained(checkpoint_dir: str | Path):
-    """The ``training.Setup`` of a checkpoint with its learned weights loaded.
+def load_trained(checkpoint_dir: str | Path, device: str | torch.device | None = None):
+    """The ``(config, training.Setup, raw checkpoint)`` of a run, its learned weights loaded.
+
+    Args:
+        checkpoint_dir: a training run directory (holds ``checkpoint.pt``).
+        device: where the rebuilt plant and networks live (None: CPU).
 
     Raises:
         ValueError: missing, corrupt or mismatched checkpoint.
     """
     config, ckpt = load_checkpoint(checkpoint_dir)
-    setup = build(dataclasses.replace(config, compile_plant=False))  # one rollout: no compiling
+    setup = build(dataclasses.replace(config, compile_plant=False), device)  # no compiling
     try:
         setup.net.load_state_dict(ckpt["network"], strict=True)
     except (RuntimeError, KeyError, TypeError) as exc:
@@ -41,6 +45,7 @@ def evaluate(
     targets_file: str | Path,
     out_json: str | Path,
     figure: str | Path | None = None,
+    device: str | torch.device | None = None,
 ) -> dict:
     """Noise-free reaches of the targets in ``targets_file`` by a trained network.
 
@@ -49,13 +54,14 @@ def evaluate(
         targets_file: CSV of targets (``x_m,y_m`` or ``angle_deg,radius_m``).
         out_json: where the results are written (JSON).
         figure: optional PNG of the reaches (Fig. 6).
+        device: where the reaches run (None: CPU).
 
     Returns:
         dict with ``targets_m``, ``final_error_mm`` per target, ``mean_error_mm``,
         ``std_error_mm``, ``final_speed_mps``, ``loss`` (eq. 32, m^2), ``episodes`` trained and
         ``seed``.
     """
-    config, setup, ckpt = load_trained(checkpoint_dir)
+    config, setup, ckpt = load_trained(checkpoint_dir, device)
     targets = setup.task.read_targets_csv(targets_file, dtype=setup.net.J_p.dtype)
     ev = noise_free_evaluation(setup, targets)
     result = {
@@ -80,9 +86,9 @@ def evaluate(
 
         _, reach = recorded_reaches(setup, targets)
         plot_reaches(
-            reach.trajectory.hand_position_m.numpy(),
-            targets.numpy(),
-            setup.task.start_hand(dtype=torch.float64).numpy(),
+            reach.trajectory.hand_position_m.cpu().numpy(),
+            targets.cpu().numpy(),
+            setup.task.start_hand(dtype=torch.float64).cpu().numpy(),
             [str(i + 1) for i in range(len(targets))],
             figure,
             title=f"{len(targets)} targets, mean error {ev['mean_error_mm']:.2f} mm",

@@ -20,6 +20,7 @@ __all__ = [
     "plot_potentials",
     "plot_reaches",
     "plot_loss_comparison",
+    "plot_learner_comparison",
     "recorded_reaches",
     "write_training_figures",
 ]
@@ -125,38 +126,71 @@ def plot_potentials(
     save(fig, str(path))
 
 
-def plot_loss_comparison(
-    runs: Mapping[str, Sequence[np.ndarray]],
-    path: str | Path,
-    x_label: str = "episode",
-    y_label: str = "mean noise-free loss (m$^2$)",
-) -> None:
-    """Loss curves of several learners (Fig. 7, BPTT vs node perturbation).
-
-    Args:
-        runs: label -> list (one per seed) of (E, 2) arrays ``[x, mean loss]`` (x: episodes or
-            seconds); each seed is drawn thin, the mean over seeds (on the common x grid of the
-            first seed, interpolated) thick.
-    """
-    fig, ax = plt.subplots(figsize=(6, 4.2))
+def _draw_loss_curves(ax, runs, x_label: str, y_label: str, log_x: bool = False) -> None:
+    """Each seed thin, the geometric mean over seeds (on the first seed's x grid) thick."""
     for c, (label, curves) in enumerate(runs.items()):
+        if log_x:  # x = 0 (the evaluation before training) has no place on a log axis
+            curves = [np.asarray(cv, dtype=float)[np.asarray(cv)[:, 0] > 0] for cv in curves]
         color = plt.cm.tab10(c % 10)
         for cv in curves:
             cv = np.asarray(cv, dtype=float)
             ax.semilogy(cv[:, 0], cv[:, 1], color=color, lw=0.7, alpha=0.5)
         grid = np.asarray(curves[0], dtype=float)[:, 0]
-        mean = np.exp(
-            np.mean(
-                [
-                    np.interp(grid, np.asarray(cv)[:, 0], np.log(np.asarray(cv)[:, 1]))
-                    for cv in curves
-                ],
-                axis=0,
-            )
+        logs = [
+            np.interp(grid, np.asarray(cv, dtype=float)[:, 0], np.log(np.asarray(cv)[:, 1]))
+            for cv in curves
+        ]
+        ax.semilogy(
+            grid,
+            np.exp(np.mean(logs, axis=0)),
+            color=color,
+            lw=2,
+            label=f"{label} ({len(curves)} seed{'s' if len(curves) > 1 else ''})",
         )
-        ax.semilogy(grid, mean, color=color, lw=2, label=f"{label} ({len(curves)} seeds)")
     ax.set(xlabel=x_label, ylabel=y_label)
-    ax.legend()
+    ax.legend(fontsize=8)
+
+
+def plot_loss_comparison(
+    runs: Mapping[str, Sequence[np.ndarray]],
+    path: str | Path,
+    x_label: str = "episode",
+    y_label: str = "mean noise-free loss (m$^2$)",
+    title: str = "",
+) -> None:
+    """Loss curves of several learners or networks (Fig. 7).
+
+    Args:
+        runs: label -> list (one per seed) of (E, 2) arrays ``[x, mean loss]`` (x: episodes or
+            seconds); each seed is drawn thin, the geometric mean over seeds (on the x grid of
+            the first seed, interpolated) thick.
+    """
+    fig, ax = plt.subplots(figsize=(6, 4.2))
+    _draw_loss_curves(ax, runs, x_label, y_label)
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    save(fig, str(path))
+
+
+def plot_learner_comparison(
+    by_episode: Mapping[str, Sequence[np.ndarray]],
+    by_time: Mapping[str, Sequence[np.ndarray]],
+    path: str | Path,
+    y_label: str = "mean noise-free loss (m$^2$)",
+) -> None:
+    """Two panels: loss against episodes and against wall-clock time (BPTT vs node perturbation).
+
+    Args:
+        by_episode: label -> list (per seed) of (E, 2) arrays ``[episode, mean loss]``.
+        by_time: label -> list (per seed) of (E, 2) arrays ``[wall time s, mean loss]``.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    _draw_loss_curves(axes[0], by_episode, "episode", y_label, log_x=True)
+    _draw_loss_curves(axes[1], by_time, "wall-clock time (s)", y_label, log_x=True)
+    for ax in axes:
+        ax.set_xscale("log")
+    axes[0].set_title("per episode", fontsize=10)
+    axes[1].set_title("per second of training", fontsize=10)
     fig.tight_layout()
     save(fig, str(path))
 
@@ -168,7 +202,7 @@ def recorded_reaches(setup, targets: torch.Tensor | None = None):
         x_p: (P + 1, K, N) preparation potentials; reach: ``rollout.Reach`` (execution potentials
         x_e (E + 1, K, N), excitations, the arm's trajectory).
     """
-    targets = setup.targets if targets is None else targets
+    targets = setup.targets if targets is None else targets.to(setup.net.J_p)
     with torch.no_grad():
         x_p = setup.net(setup.task.input(targets))
         reach = setup.reacher.reach(x_p[-1])
@@ -186,15 +220,15 @@ def write_training_figures(setup, loop: dict, out_dir: str | Path, n_neurons: in
     plot_learning(
         episodes,
         losses,
-        reach.trajectory.hand_position_m.numpy(),
-        setup.targets.numpy(),
-        setup.task.start_hand(dtype=torch.float64).numpy(),
+        reach.trajectory.hand_position_m.cpu().numpy(),
+        setup.targets.cpu().numpy(),
+        setup.task.start_hand(dtype=torch.float64).cpu().numpy(),
         names,
         out_dir / "fig4_learning.png",
         title=f"final mean error {curve[-1]['mean_error_mm']:.2f} mm",
     )
     pick = [k for k, n in enumerate(names) if n in "ACEG"] or list(range(min(4, len(names))))
-    x = torch.cat([x_p, reach.x_e[1:]], dim=0)[:, pick].numpy()  # x_e[0] = x_p[-1]
+    x = torch.cat([x_p, reach.x_e[1:]], dim=0)[:, pick].cpu().numpy()  # x_e[0] = x_p[-1]
     spread = x_p[:, pick].std(dim=1).mean(0)  # neurons whose preparation differs most by target
     neurons = torch.argsort(spread, descending=True)[:n_neurons].sort().values.tolist()
     dt = setup.exec_net.dt_s

@@ -289,6 +289,7 @@ def optimize_initial_states(
     l2_penalty_mm2: float = 0.01,
     generator: torch.Generator | None = None,
     progress: Callable[[int, float], None] | None = None,
+    initial_states: torch.Tensor | None = None,
 ) -> FloorResult:
     """Optimize one x_e(0) per target through the reacher's execution network and arm.
 
@@ -303,6 +304,8 @@ def optimize_initial_states(
             expressed in mm^2, i.e. mm^2 per unit^2 of x_e(0) (0 disables it).
         generator: randomness of the extra starts (needed when ``starts > 1``).
         progress: called as ``progress(iteration, mean_error_mm)`` after every iteration.
+        initial_states: (K, N) starting states instead of the resting state (e.g. the learned
+            ones, for the floor near a trained network; needs ``starts = 1``).
 
     Returns:
         FloorResult, its numbers from one final noise-free rollout of the returned states.
@@ -324,7 +327,17 @@ def optimize_initial_states(
     targets = targets.to(dtype=ref.dtype, device=ref.device)
     reacher.task.check_reachable(targets.detach().double().cpu())
     K, N = targets.shape[0], reacher.exec_net.n_neurons
-    x = resting_state(reacher.exec_net).expand(starts, K, N).clone()
+    if initial_states is not None:
+        if starts != 1:
+            raise ValueError(f"initial_states needs starts = 1, got starts = {starts}")
+        if not torch.is_tensor(initial_states) or initial_states.shape != (K, N):
+            got = getattr(initial_states, "shape", type(initial_states).__name__)
+            raise ValueError(f"initial_states must have shape ({K}, {N}), got {got}")
+        if not torch.isfinite(initial_states).all():
+            raise ValueError("initial_states must be finite")
+        x = initial_states.detach().to(ref).expand(1, K, N).clone()
+    else:
+        x = resting_state(reacher.exec_net).expand(starts, K, N).clone()
     if starts > 1:
         if generator is None:
             raise ValueError("a generator is needed for starts > 1")

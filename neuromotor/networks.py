@@ -94,6 +94,21 @@ class PreparationInit:
         for name in ("B_p_bound", "b_p_bound", "J_p_std"):
             _check_positive(name, getattr(self, name))
 
+    @classmethod
+    def table1(cls) -> PreparationInit:
+        """Table I as written: B_p ~ U(-0.1, 0.1), b_p ~ U(-0.6, 0.6), J_p ~ N(0, 0.1^2)."""
+        return cls(p0=0.3, B_p_bound=0.1, b_p_bound=0.6, J_p_std=0.1)
+
+    @classmethod
+    def default(cls) -> PreparationInit:
+        """The initialization used by training by default: Table I with b_p ~ U(-0.1, 0.1).
+
+        A deviation: Table I's bias drives ``x_p(t1)`` to norms of ~10 while the default
+        execution network rests at ~0.5, so most excitations start clipped at 0 or 1 (no
+        gradient there) and learning stalls for some seeds (docs/learning.md has the numbers).
+        """
+        return cls(p0=0.3, B_p_bound=0.1, b_p_bound=0.1, J_p_std=0.1)
+
 
 @dataclass(frozen=True)
 class ExecutionInit:

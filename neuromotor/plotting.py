@@ -1,14 +1,15 @@
-"""Figures. Every function takes plain arrays/tensors and writes a PNG; matplotlib's Agg backend."""
+"""Figures. Every function takes plain arrays/tensors and writes a PNG.
+
+The backend is left to matplotlib (Agg on a machine without a display), so importing the library
+in a notebook keeps inline figures; every figure is closed after it is saved.
+"""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 __all__ = ["plot_simulation", "save"]
 

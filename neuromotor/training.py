@@ -104,9 +104,15 @@ class TrainingConfig:
             this, mm (None: spend the whole budget).
         exec_init: execution-network initialization (``ExecutionInit.default()`` when the config
             is made, recorded by value).
-        prep_init: preparation-network initialization (Table I).
+        prep_init: preparation-network initialization (``PreparationInit.default()``: Table I
+            with b_p ~ U(-0.1, 0.1); ``PreparationInit.table1()`` is Table I as written).
         noise_in_drive: node noise inside the dt/tau factor (True) or eq. (12) as written.
         compliant_tendon: plant with compliant tendons (slower) instead of rigid ones.
+        floor_iterations: Levenberg-Marquardt iterations of the execution-network floor near
+            the learned states, recorded as ``exec_floor_mm`` in the metrics: each target's
+            ``x_e(0)`` is optimized directly through the plant, starting from the learned one
+            (``floor.optimize_initial_states``; 0 skips it): the error the fixed execution
+            network allows near what was learned.
         compile_plant: ``Arm.compile()`` the plant step for the unrecorded rollouts (training
             and evaluation): compiling takes ~30 s per batch size, then a rollout of 264
             episodes runs ~3x faster on a 2-core CPU (falls back to eager mode on failure).
@@ -117,14 +123,15 @@ class TrainingConfig:
     )
     network: str = "two-rnn"
     seed: int = 0
-    episodes: int = 300_000
+    episodes: int = 420_000
     eval_every: int = 5_000
     checkpoint_every: int | None = 20_000
     stop_at_error_mm: float | None = None
     exec_init: ExecutionInit = field(default_factory=ExecutionInit.default)
-    prep_init: PreparationInit = field(default_factory=PreparationInit)
+    prep_init: PreparationInit = field(default_factory=PreparationInit.default)
     noise_in_drive: bool = True
     compliant_tendon: bool = False
+    floor_iterations: int = 5
     compile_plant: bool = True
 
     def __post_init__(self) -> None:
@@ -137,6 +144,7 @@ class TrainingConfig:
         _int("seed", self.seed, 0)
         _int("episodes", self.episodes, 1)
         _int("eval_every", self.eval_every, 1)
+        _int("floor_iterations", self.floor_iterations, 0)
         if self.checkpoint_every is not None:
             _int("checkpoint_every", self.checkpoint_every, 1)
         if self.stop_at_error_mm is not None and not (self.stop_at_error_mm > 0):
@@ -250,9 +258,16 @@ def _stream_seed(seed: int, stream: int) -> int:
     return int(np.random.SeedSequence([seed, stream]).generate_state(1, np.uint64)[0] >> 1)
 
 
-def build(config: TrainingConfig) -> Setup:
-    """Plant, task, networks (initialized from the seed) and the reacher of a configuration."""
-    arm = Arm(tendon=CompliantTendon() if config.compliant_tendon else RigidTendon())
+def build(config: TrainingConfig, device: str | torch.device | None = None) -> Setup:
+    """Plant, task, networks (initialized from the seed) and the reacher of a configuration.
+
+    Args:
+        config: the run's configuration.
+        device: where the plant and the networks live (None: the CPU). The weights are drawn on
+            the CPU and then moved, so a seed gives the same network on every device.
+    """
+    device = torch.device("cpu") if device is None else torch.device(device)
+    arm = Arm(tendon=CompliantTendon() if config.compliant_tendon else RigidTendon()).to(device)
     if config.compile_plant:
         arm.compile()
     task = CenterOutTask(arm.kinematics)
@@ -262,13 +277,14 @@ def build(config: TrainingConfig) -> Setup:
         generator=_stream_seed(config.seed, 1),
         noise_in_drive=config.noise_in_drive,
     )
+    exec_net, prep = exec_net.to(device), prep.to(device)
     if config.network == "one-rnn":
         net = OneRNN.from_networks(prep, exec_net)
         reacher = Reacher(task, net, arm)
     else:
         net = prep
         reacher = Reacher(task, exec_net, arm)
-    return Setup(arm, task, exec_net, net, reacher, task.targets())
+    return Setup(arm, task, exec_net, net, reacher, task.targets(device=device))
 
 
 def _learner(config: TrainingConfig, s: Setup):
@@ -280,8 +296,8 @@ def _learner(config: TrainingConfig, s: Setup):
 
 def noise_free_evaluation(s: Setup, targets: torch.Tensor | None = None) -> dict:
     """Noise-free reaches of ``targets`` (default A-H): losses, errors (mm), speeds, norms."""
-    targets = s.targets if targets is None else targets.to(s.net.J_p.dtype)
-    with torch.no_grad():
+    targets = s.targets if targets is None else targets.to(s.net.J_p)
+    with torch.no_grad(), s.arm.eager():  # a few rollouts: not worth a compilation
         x0 = s.net.final_state(s.task.input(targets))
         p, v = s.reacher.final_hand(x0)
         loss = s.task.loss(p, v, targets)
@@ -334,6 +350,11 @@ def _restore(ckpt: dict, s: Setup, learner, path: Path) -> dict:
         s.net.load_state_dict(ckpt["network"], strict=True)
     except (RuntimeError, KeyError, TypeError) as exc:
         raise ValueError(f"checkpoint {str(path)!r} weights do not fit the network: {exc}") from exc
+    if ckpt["learner"] is None:
+        raise ValueError(
+            f"checkpoint {str(path)!r} holds weights only (a slimmed run): it can be evaluated "
+            "and searched from, not resumed"
+        )
     learner.load_state_dict(ckpt["learner"])
     return ckpt["loop"]
 
@@ -408,6 +429,8 @@ def train(
     progress: bool = True,
     callback=None,
     figures: bool = True,
+    device: str | torch.device | None = None,
+    bar_position: int | None = None,
 ) -> dict:
     """Train the preparation network of ``config``; write checkpoint, metrics and figures.
 
@@ -418,6 +441,9 @@ def train(
         progress: show a tqdm progress bar (noise-free mean error in its postfix).
         callback: called as ``callback(loop_state)`` after every update (tests, logging).
         figures: write the figures at the end.
+        device: where the plant and networks run (None: CPU); not part of the config, so a run
+            may be resumed on another device.
+        bar_position: line of the progress bar (several runs in parallel processes).
 
     Returns:
         the metrics dict written to ``metrics.json``.
@@ -429,7 +455,7 @@ def train(
     if not isinstance(config, TrainingConfig):
         raise ValueError(f"config must be a TrainingConfig, got {type(config).__name__}")
     out_dir = Path(out_dir)
-    s = build(config)
+    s = build(config, device)
     learner = _learner(config, s)
     if resume:
         stored, ckpt = load_checkpoint(out_dir)
@@ -445,7 +471,7 @@ def train(
         out_dir.mkdir(parents=True, exist_ok=True)
         loop = _new_loop()
 
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     bar = tqdm(
         total=config.episodes,
@@ -453,7 +479,8 @@ def train(
         unit="ep",
         disable=not progress,
         dynamic_ncols=True,
-        desc=f"{config.method} seed {config.seed}",
+        desc=f"{config.method} {config.network} seed {config.seed}",
+        position=bar_position,
     )
     session_start = time.perf_counter()
     wall0 = loop["wall_time_s"]
@@ -553,8 +580,7 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
         "train_loss_curve": _thin(loop["train_curve"], 2000),
         "first_episode_below_mm": loop["first_below_mm"],
         "stopped_early": loop["stopped_early"],
-        # TODO(lead): fill from neuromotor.floor once it lands (same exec network: generator=seed)
-        "exec_floor_mm": None,
+        **_floor(config, s),
         "norms": {**_norms(s.net), "x0_mean_norm": ev["x0_mean_norm"]},
         "config": config.to_dict(),
         "machine": {
@@ -563,6 +589,30 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
             "torch_threads": torch.get_num_threads(),
             "torch": torch.__version__,
         },
+    }
+
+
+def _floor(config: TrainingConfig, s: Setup) -> dict:
+    """``exec_floor_mm`` (per target) and its mean, from the learned states (see the config)."""
+    if config.floor_iterations == 0:
+        return {"exec_floor_mm": None, "exec_floor_mean_mm": None}
+    from .floor import LevenbergMarquardt, optimize_initial_states
+
+    t0 = time.perf_counter()
+    with torch.no_grad():
+        x0 = s.net.final_state(s.task.input(s.targets))
+    with s.arm.eager():  # a new batch size: compiling it would cost more than it saves
+        res = optimize_initial_states(
+            s.reacher,
+            s.targets,
+            LevenbergMarquardt(iterations=config.floor_iterations),
+            initial_states=x0,
+        )
+    err = res.final_error_mm.double()
+    return {
+        "exec_floor_mm": err.tolist(),
+        "exec_floor_mean_mm": float(err.mean()),
+        "exec_floor_wall_time_s": time.perf_counter() - t0,
     }
 
 

@@ -42,7 +42,7 @@ def python_blocks(text: str) -> list[tuple[int, str]]:
     return blocks
 
 
-_ALL_PAGES = sorted((ROOT / "docs").glob("*.md")) + [ROOT / "README.md"]
+_ALL_PAGES = sorted((ROOT / "docs").rglob("*.md")) + [ROOT / "README.md"]
 PAGES = [p for p in _ALL_PAGES if python_blocks(p.read_text())]
 
 

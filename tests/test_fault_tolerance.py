@@ -21,7 +21,9 @@ from neuromotor.training import TrainingConfig, train
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     out = tmp_path_factory.mktemp("ckpt")
-    config = TrainingConfig.make(episodes=16, eval_every=16, checkpoint_every=None, seed=3)
+    config = TrainingConfig.make(
+        episodes=16, eval_every=16, checkpoint_every=None, seed=3, floor_iterations=0
+    )
     train(config, out, progress=False, figures=False)
     return out
 

@@ -24,7 +24,9 @@ TARGETS_CSV = "angle_deg,radius_m\n10,0.1\n100,0.05\n200,0.12\n"
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     out = tmp_path_factory.mktemp("ckpt")
-    config = TrainingConfig.make(episodes=16, eval_every=16, checkpoint_every=None, seed=2)
+    config = TrainingConfig.make(
+        episodes=16, eval_every=16, checkpoint_every=None, seed=2, floor_iterations=0
+    )
     train(config, out, progress=False, figures=False)
     return out
 
@@ -156,7 +158,7 @@ def test_learned_states_are_the_noise_free_preparation(checkpoint):
         (TARGETS_CSV, {"latent_dim": 9}, "larger than the number of learned"),
         (TARGETS_CSV, {"basis": "A,Z"}, "unknown targets"),
         (TARGETS_CSV, {"basis": "A"}, "at least 2"),
-        (TARGETS_CSV, {"init": "mean"}, "init must be one of"),
+        (TARGETS_CSV, {"init": "average"}, "init must be one of"),
         (TARGETS_CSV, {"iterations": 0}, "iterations must be"),
         (TARGETS_CSV, {"popsize": 1}, "popsize must be"),
         (TARGETS_CSV, {"sigma0": -1.0}, "sigma0 must be"),
@@ -168,3 +170,13 @@ def test_bad_inputs_raise_clear_errors(checkpoint, tmp_path, csv, kwargs, match)
     with pytest.raises(ValueError, match=match):
         generalize(checkpoint, path, tmp_path / "out", figures=False, **kwargs)
     assert not (tmp_path / "out" / "results.json").exists()
+
+
+def test_mean_initialization_starts_every_target_at_the_learned_mean(checkpoint, tmp_path):
+    targets = tmp_path / "t.csv"
+    targets.write_text("angle_deg,radius_m\n10,0.1\n200,0.12\n")
+    out = generalize(
+        checkpoint, targets, tmp_path / "out", iterations=1, init="mean", figures=False
+    )
+    for t in out["targets"]:
+        assert t["mu0"] == pytest.approx([0.0, 0.0], abs=1e-9)  # PCA coordinates are centred

@@ -269,6 +269,11 @@ def test_state_dict_round_trip_continues_identically(task64, arm64):
         ({"step": 0.1}, "step"),
         ({"max_step_norm": 0.0}, "max_step_norm"),
         ({"sigma_reference_mm": 10.0, "baseline": RunningBaseline()}, "NoiseFreeBaseline"),
+        (
+            {"step": AdamStep(error_reference_mm=3.0), "baseline": RunningBaseline()},
+            "NoiseFreeBaseline",
+        ),
+        ({"draws_by_error": True, "antithetic": False}, "draws_by_error"),
         ({"sigma_reference_mm": -1.0}, "sigma_reference_mm"),
         ({"sigma_min": 0.0}, "sigma_min"),
     ],
@@ -298,3 +303,46 @@ def test_learner_rejects_bad_targets(task64, arm64):
         NodePerturbation(
             NodePerturbationConfig(), prep, reacher, torch.zeros(3, 3), torch.Generator()
         )
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_estimate_is_the_gradient_and_leaves_the_weights(task64, arm64, seed):
+    prep, reacher = _small(task64, arm64, seed)
+    targets = task64.targets(dtype=F64)[[0, 3]]
+    x0 = prep.final_state(task64.input(targets), steps=P)
+    loss = reacher.loss_from_initial_states(x0, targets).mean()
+    grad = _flat(torch.autograd.grad(loss, [prep.J_p, prep.B_p, prep.b_p]))
+    cfg = NodePerturbationConfig(sigma=0.01, step=AdamStep(lr=1e-3), noise_draws=256)
+    gen = torch.Generator().manual_seed(200 + seed)
+    learner = NodePerturbation(cfg, prep, reacher, targets, gen, preparation_steps=P)
+    before = _flat(learner.params)
+    e, info = learner.estimate()
+    assert torch.equal(_flat(learner.params), before)
+    assert "step_norm" not in info and info["episodes"] == 2 * 256 + 2
+    est = _flat([e.J_p, e.B_p, e.b_p])
+    assert _cos(est, grad) > 0.5
+    # unbiased: the projection on the exact gradient has the gradient's length
+    assert float(torch.dot(est, grad) / torch.dot(grad, grad)) == pytest.approx(1.0, abs=0.25)
+
+
+@pytest.mark.parametrize(
+    "errors, want",
+    [
+        ([1.0, 1.0, 1.0, 1.0], [8, 8, 8, 8]),  # equal errors: equal shares
+        ([10.0, 0.0, 0.0, 0.0], [26, 2, 2, 2]),  # one pair each, the rest to the one off target
+        ([3.0, 1.0, 0.0, 0.0], [20, 8, 2, 2]),  # 12 pairs left: 9 and 3 more
+    ],
+)
+def test_draws_by_error_share_the_batch(task64, arm64, errors, want):
+    prep, reacher = _small(task64, arm64, 0)
+    targets = task64.targets(dtype=F64)[:4]
+    cfg = NodePerturbationConfig(sigma=0.01, noise_draws=8, draws_by_error=True)
+    learner = NodePerturbation(
+        cfg, prep, reacher, targets, torch.Generator().manual_seed(0), preparation_steps=P
+    )
+    assert learner.draw_counts() is None  # before the first update: equal draws
+    learner.last_error_mm = torch.tensor(errors, dtype=F64)
+    counts = learner.draw_counts()
+    assert counts.tolist() == want and int(counts.sum()) == 4 * 8
+    out = learner.step(0.0)
+    assert out["episodes"] == 4 * 8 + 4

@@ -22,7 +22,7 @@ from neuromotor.learning import (
     PlainStep,
     RunningBaseline,
 )
-from neuromotor.networks import ExecutionInit, OneRNN
+from neuromotor.networks import ExecutionInit, OneRNN, PreparationInit
 from neuromotor.training import (
     TrainingConfig,
     TrainingInterrupted,
@@ -111,7 +111,12 @@ def test_one_rnn_starts_from_the_two_rnn_pair():
 
 def test_one_rnn_run_updates_the_shared_recurrent_weights(tmp_path):
     config = TrainingConfig(
-        learner=TINY_NP, network="one-rnn", episodes=24, eval_every=24, compile_plant=False
+        learner=TINY_NP,
+        network="one-rnn",
+        episodes=24,
+        eval_every=24,
+        compile_plant=False,
+        floor_iterations=0,
     )
     metrics = _quiet(config, tmp_path, figures=False)
     assert metrics["network"] == "one-rnn" and metrics["episodes"] == 24
@@ -132,6 +137,8 @@ def small_run(tmp_path_factory):
         episodes=240,
         eval_every=120,
         seed=2,
+        prep_init=PreparationInit.table1(),  # fixed here: library default changes do not move it
+        floor_iterations=2,
         compile_plant=False,
     )
     return config, out, _quiet(config, out)
@@ -150,7 +157,9 @@ def test_small_run_lowers_the_loss_and_writes_metrics(small_run):
     std = math.sqrt(sum((e - metrics["mean_error_mm"]) ** 2 for e in err) / 8)
     assert metrics["std_error_mm"] == pytest.approx(std, rel=1e-4)
     assert metrics["seed"] == 2 and metrics["wall_time_s"] > 0
-    assert metrics["exec_floor_mm"] is None
+    # the floor near the learned states: LM from them lowers the error of the fixed network
+    assert len(metrics["exec_floor_mm"]) == 8
+    assert metrics["exec_floor_mean_mm"] < metrics["mean_error_mm"]
     assert {"J_p_fro", "x0_mean_norm"} <= set(metrics["norms"])
     for name in ("fig4_learning.png", "fig5_potentials.png", "checkpoint.pt"):
         assert (out / name).stat().st_size > 1000
@@ -220,7 +229,12 @@ def test_interrupted_and_resumed_run_ends_with_the_same_weights(
     tmp_path, learner, episodes, stop_after
 ):
     config = TrainingConfig(
-        learner=learner, episodes=episodes, eval_every=32, seed=4, compile_plant=False
+        learner=learner,
+        episodes=episodes,
+        eval_every=32,
+        seed=4,
+        compile_plant=False,
+        floor_iterations=0,
     )
     straight = _quiet(config, tmp_path / "a", figures=False)
 

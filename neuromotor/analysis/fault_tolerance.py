@@ -93,6 +93,7 @@ def fault_tolerance(
     n_sets: int = 25,
     chunk_rows: int = 4000,
     figures: bool = True,
+    device: str | torch.device | None = None,
 ) -> dict:
     """Final hand deviation caused by noise along the Gramian's eigenvector sets (Fig. 12).
 
@@ -109,6 +110,7 @@ def fault_tolerance(
         n_sets: number of eigenvector sets (25 of 8 for N = 200); must divide N.
         chunk_rows: most rows per rollout.
         figures: write Fig. 12.
+        device: where the perturbed reaches run (None: CPU); the Gramian is computed on the CPU.
 
     Returns:
         The dict written to ``results.json``: ``norms``; ``deviation_mm[norm][set]`` (keys are
@@ -117,7 +119,7 @@ def fault_tolerance(
         ``rho`` and ``p_value`` of the set index against the mean deviation
         (``scipy.stats.spearmanr``); ``grows_with_norm`` (the mean over sets increases with the
         norm); ``eigenvalues`` (n_sets, set_size) of ``Q``, s; ``predicted_excitation_error``
-        [norm][set] = ``slope^2 r^2`` times the set's mean eigenvalue (eq. 38); the targets,
+        ``[norm][set]`` = ``slope^2 r^2`` times the set's mean eigenvalue (eq. 38); the targets,
         ``learned_state_norm``, ``baseline_error_mm`` (the unperturbed reaches' errors),
         ``rollouts``, ``wall_time_s`` and the settings.
 
@@ -130,12 +132,12 @@ def fault_tolerance(
         raise ValueError(f"signs must be one of {SIGNS}, got {signs!r}")
     if isinstance(chunk_rows, bool) or not isinstance(chunk_rows, int) or chunk_rows < 1:
         raise ValueError(f"chunk_rows must be a positive integer, got {chunk_rows!r}")
-    config, setup, _ = load_trained(checkpoint_dir)
+    config, setup, _ = load_trained(checkpoint_dir, device)
     task, reacher = setup.task, setup.reacher
     idx = _circle_indices(n_targets, setup.targets.shape[0])
     targets = setup.targets[idx]
     exec_net = reacher.exec_net
-    J, V = execution_weights(exec_net)
+    J, V = (w.cpu() for w in execution_weights(exec_net))
     N = J.shape[0]
     if isinstance(n_sets, bool) or not isinstance(n_sets, int) or n_sets < 1 or N % n_sets:
         raise ValueError(f"n_sets must be a positive divisor of N={N}, got {n_sets!r}")
@@ -159,7 +161,8 @@ def fault_tolerance(
     deviation, deviation_max, spearman, predicted = {}, {}, {}, {}
     eig_mean = sets.eigenvalues.mean(dim=1)
     for r in values:
-        x = noise_along_directions(x0, dirs.to(dtype), torch.tensor([r], dtype=dtype))[0]
+        x = noise_along_directions(x0.cpu(), dirs.to(dtype), torch.tensor([r], dtype=dtype))[0]
+        x = x.to(x0.device)
         x = x.reshape(n_dirs * k, N)  # direction-major: rows d * k .. d * k + k - 1
         dev = torch.empty(n_dirs * k, dtype=torch.float64)
         with torch.no_grad():
@@ -167,7 +170,7 @@ def fault_tolerance(
                 rows = slice(a, min(a + chunk_rows, x.shape[0]))
                 p, _ = reacher.final_hand(x[rows])
                 ref = p0.repeat(n_dirs, 1)[rows]
-                dev[rows] = ((p - ref).norm(dim=-1) / MM).to(torch.float64)
+                dev[rows] = ((p - ref).norm(dim=-1) / MM).to(device="cpu", dtype=torch.float64)
         rollouts += x.shape[0]
         per_dir = dev.reshape(-1, N, k)  # (signs, N, k)
         per_set = per_dir.permute(1, 0, 2).reshape(n_sets, -1)  # (n_sets, set_size * signs * k)
@@ -175,7 +178,7 @@ def fault_tolerance(
         mean = per_set.mean(dim=1)
         deviation[key] = mean.tolist()
         deviation_max[key] = per_set.max(dim=1).values.tolist()
-        rho, p_value = scipy.stats.spearmanr(np.arange(n_sets), mean.numpy())
+        rho, p_value = scipy.stats.spearmanr(np.arange(n_sets), mean.cpu().numpy())
         spearman[key] = {"rho": float(rho), "p_value": float(p_value)}
         predicted[key] = (slope**2 * r**2 * eig_mean).tolist()  # eq. (38): e = slope^2 dx^T Q dx
     overall = [float(np.mean(deviation[f"{r:g}"])) for r in values]

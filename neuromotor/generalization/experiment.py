@@ -31,14 +31,20 @@ import torch
 from ..evaluation import load_trained
 from ..training import Setup
 from .latent import LatentSpace
-from .search import CMAESSearch, NearestFarthest, initial_latent, random_initialization
+from .search import (
+    CMAESSearch,
+    NearestFarthest,
+    initial_latent,
+    mean_initialization,
+    random_initialization,
+)
 
 __all__ = ["BASES", "INITS", "parse_basis", "learned_states", "generalize", "RESULTS"]
 
 RESULTS = "results.json"
 BASES = {"all": "ABCDEFGH", "A,C,E,G": "ACEG", "B,D,F,H": "BDFH"}
 """Named bases of learned targets: the paper's 8 and its two sets of 4 (Fig. 11)."""
-INITS = ("idw", "random")
+INITS = ("idw", "random", "mean")
 
 _SCALE_FLOOR = 1e-3  # per-axis CMA-ES scale floor, relative to the widest axis (rho = n case)
 
@@ -121,6 +127,7 @@ def generalize(
     *,
     figures: bool = True,
     compile_plant: bool = False,
+    device: str | torch.device | None = None,
 ) -> dict:
     """Reach new targets by CMA-ES in the latent space of learned initial states (Sec. IV-B).
 
@@ -133,8 +140,9 @@ def generalize(
         popsize: candidates per target and iteration, lambda (the paper's 10).
         latent_dim: latent dimension rho, 1 <= rho <= number of basis targets.
         init: ``"idw"`` (inverse-distance weights over the 2 nearest and 2 farthest basis
-            targets, eqs. 22-23) or ``"random"`` (uniform in the bounding box of the learned
-            coordinates, seeded by ``seed``).
+            targets, eqs. 22-23), ``"random"`` (uniform in the bounding box of the learned
+            coordinates, seeded by ``seed``, Fig. 10) or ``"mean"`` (the mean of the learned
+            coordinates, the paper's choice for Fig. 11).
         basis: learned targets the latent space is built from: ``"all"``, ``"A,C,E,G"``,
             ``"B,D,F,H"`` or any comma-separated names.
         seed: seeds the CMA-ES samples (and the random initialization); NumPy's global
@@ -144,6 +152,8 @@ def generalize(
         figures: write the figures.
         compile_plant: ``Arm.compile()`` the plant for the search rollouts (one compilation
             for the batch size ``m * popsize``, tens of seconds, then faster rollouts).
+        device: where the rollouts run (None: CPU); the latent space and the search stay on the
+            CPU.
 
     Returns:
         The dict written to ``out_dir/results.json``: ``targets`` (per target: ``target_m``,
@@ -177,7 +187,7 @@ def generalize(
         seed=seed,
         **({} if sigma0 is None else {"sigma0": sigma0}),
     )
-    config, setup, _ = load_trained(checkpoint_dir)
+    config, setup, _ = load_trained(checkpoint_dir, device)
     task, reacher = setup.task, setup.reacher
     names = task.target_names
     idx = parse_basis(basis, names)
@@ -191,12 +201,15 @@ def generalize(
     m = targets.shape[0]
     targets_net = targets.to(dtype)
 
-    basis_targets, states = learned_states(setup, idx)
+    dev = setup.net.J_p.device
+    basis_targets, states = (t.cpu() for t in learned_states(setup, idx))
     latent = LatentSpace.fit(states.to(torch.float64), latent_dim)  # eqs. (18)-(20)
     latent_net = latent.to(dtype)
 
     if init == "idw":
         mu0 = initial_latent(targets, basis_targets.to(torch.float64), latent.W, NearestFarthest())
+    elif init == "mean":
+        mu0 = mean_initialization(m, latent.W)
     else:
         mu0 = random_initialization(m, latent.W, torch.Generator().manual_seed(seed))
 
@@ -208,22 +221,24 @@ def generalize(
     def loss_fn(W: torch.Tensor, target_index: torch.Tensor) -> torch.Tensor:
         calls.append(W.shape[0])
         with torch.no_grad():
-            x_e0 = latent_net.decode(W.to(dtype))  # eq. (24)
-            loss = reacher.loss_from_initial_states(x_e0, targets_net[target_index])  # eq. (32)
-        return loss.to(torch.float64)
+            x_e0 = latent_net.decode(W.to(dtype)).to(dev)  # eq. (24)
+            goal = targets_net[target_index].to(dev)
+            loss = reacher.loss_from_initial_states(x_e0, goal)  # eq. (32)
+        return loss.to(device="cpu", dtype=torch.float64)
 
     t0 = time.perf_counter()
     result = search.run(loss_fn, mu0, scale=_search_scale(latent))
     search_time = time.perf_counter() - t0
 
     with torch.no_grad():
-        x_best = latent_net.decode(result.w_best.to(dtype))
+        x_best = latent_net.decode(result.w_best.to(dtype)).to(dev)
         p, v = reacher.final_hand(x_best)
-        final_loss = task.loss(p, v, targets_net).to(torch.float64)
-        final_err = task.final_error_mm(p, targets_net).to(torch.float64)
-        learned_err = reacher.final_error_mm(states, basis_targets)
+        goal = targets_net.to(dev)
+        final_loss = task.loss(p, v, goal).to(device="cpu", dtype=torch.float64)
+        final_err = task.final_error_mm(p, goal).to(device="cpu", dtype=torch.float64)
+        learned_err = reacher.final_error_mm(states.to(dev), basis_targets.to(dev)).cpu()
         recon = latent_net.decode(latent_net.encode(states))
-        recon_err_mm = reacher.final_error_mm(recon, basis_targets)
+        recon_err_mm = reacher.final_error_mm(recon.to(dev), basis_targets.to(dev)).cpu()
     recon_err = latent.reconstruction_error(states.to(torch.float64))
     spread = (states.to(torch.float64) - latent.mean).norm(dim=-1)
     best_so_far = result.best_loss_so_far  # (iterations, m)
@@ -293,13 +308,14 @@ def _write_figures(setup, latent_net, result, targets, out, out_dir):
 
     dtype = latent_net.V.dtype
     with torch.no_grad():
-        reach = setup.reacher.reach(latent_net.decode(result.w_best.to(dtype)))
-    start = setup.task.start_hand(dtype=torch.float64).numpy()
+        dev = setup.net.J_p.device
+        reach = setup.reacher.reach(latent_net.decode(result.w_best.to(dtype)).to(dev))
+    start = setup.task.start_hand(dtype=torch.float64).cpu().numpy()
     m = targets.shape[0]
     labels = [str(i + 1) for i in range(m)] if m <= 12 else [""] * m
     plot_reaches(
-        reach.trajectory.hand_position_m.to(torch.float64).numpy(),
-        targets.numpy(),
+        reach.trajectory.hand_position_m.to(torch.float64).cpu().numpy(),
+        targets.cpu().numpy(),
         start,
         labels,
         out_dir / "fig8_trajectories.png",
@@ -310,16 +326,16 @@ def _write_figures(setup, latent_net, result, targets, out, out_dir):
     )
     radius = (targets - torch.as_tensor(start)).norm(dim=-1)
     plot_latent_coordinates(
-        result.w_best.numpy(),
-        radius.numpy(),
-        latent_net.W.to(torch.float64).numpy(),
+        result.w_best.cpu().numpy(),
+        radius.cpu().numpy(),
+        latent_net.W.to(torch.float64).cpu().numpy(),
         out["latent"]["basis"],
         out_dir / "fig9_latent.png",
     )
     curve = torch.tensor(out["mean_best_loss_per_iteration"])
     if math.isfinite(float(curve.sum())):
         plot_loss_per_iteration(
-            {out["init"]: [curve.numpy()]},
+            {out["init"]: [curve.cpu().numpy()]},
             out_dir / "loss_per_iteration.png",
             title=f"best loss so far, mean over {targets.shape[0]} targets",
         )

@@ -80,7 +80,7 @@ class BPTT:
         self.config = config
         self.net = prep_net
         self.reacher = reacher
-        self.targets = targets.to(prep_net.J_p.dtype)
+        self.targets = targets.to(prep_net.J_p)
         self.params = [getattr(prep_net, name) for name in _PARAMS]
         c = config
         self.optimizer = torch.optim.Adam(self.params, lr=c.lr, betas=(c.beta1, c.beta2), eps=c.eps)
@@ -114,7 +114,7 @@ class BPTT:
         before = [p.detach().clone() for p in self.params]
         self.optimizer.step()
         with torch.no_grad():
-            sq = [((p - b).double() ** 2).sum() for p, b in zip(self.params, before, strict=True)]
+            sq = [((w - b).double() ** 2).sum() for w, b in zip(self.params, before, strict=True)]
             step_norm = float(torch.sqrt(sum(sq)))
         per_target = loss.detach().view(c.repeats, n).mean(0)
         error_mm = self.reacher.task.final_error_mm(p.detach(), targets).view(c.repeats, n)

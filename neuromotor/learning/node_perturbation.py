@@ -143,6 +143,12 @@ class AdamStep:
         J_p_lr_factor: step size of ``J_p`` relative to ``B_p`` and ``b_p`` (Adam moves every
             coordinate by about the step size, and one of the N x N recurrent weights acts on
             all N rates, so a smaller factor keeps the noisy J_p coordinates from dominating).
+        error_reference_mm: error-scaled step (needs ``NoiseFreeBaseline``): the step size is
+            multiplied by ``clip(err / error_reference_mm, min_factor, 1)``, ``err`` the mean
+            noise-free final error of the current update, mm, so that the step shrinks with the
+            error as a plain gradient step would (Adam's normalization removes that), without a
+            schedule tied to the budget (None: no scaling).
+        min_factor: lower bound of the error-scaled factor.
     """
 
     lr: float = 1e-3
@@ -151,9 +157,15 @@ class AdamStep:
     beta2: float = 0.999
     eps: float = 1e-8
     J_p_lr_factor: float = 1.0
+    error_reference_mm: float | None = None
+    min_factor: float = 0.01
 
     def __post_init__(self) -> None:
         _positive("lr", self.lr)
+        if self.error_reference_mm is not None:
+            _positive("error_reference_mm", self.error_reference_mm)
+        if isinstance(self.min_factor, bool) or not (0 < self.min_factor <= 1):
+            raise ValueError(f"min_factor must be in (0, 1], got {self.min_factor!r}")
         _positive("J_p_lr_factor", self.J_p_lr_factor)
         if self.lr_final is not None:
             _positive("lr_final", self.lr_final)
@@ -164,8 +176,9 @@ class AdamStep:
         _positive("eps", self.eps)
 
 
-DEFAULT_STEP = AdamStep(lr=1e-2, lr_final=3e-3, J_p_lr_factor=0.1)
-"""The default step: Adam, 1e-2 for B_p and b_p and 1e-3 for J_p, decaying 3.3x over the budget."""
+DEFAULT_STEP = AdamStep(lr=1e-2, J_p_lr_factor=0.1, error_reference_mm=3.0, min_factor=0.01)
+"""The default step: Adam, 1e-2 for B_p and b_p and 1e-3 for J_p, scaled down with the mean error
+below 3 mm."""
 
 _BASELINES = (RunningBaseline, NoiseFreeBaseline)
 _STEPS = (PlainStep, AdamStep)
@@ -192,6 +205,14 @@ class NodePerturbationConfig:
             hand displacement the noise causes stays proportional to the error left (None:
             the same sigma for every target).
         sigma_min: lower bound of the error-scaled noise.
+        draws_by_error: share the ``n_targets * noise_draws`` noisy episodes of an update among
+            the targets in proportion to their noise-free errors at the previous update (at
+            least one antithetic pair each) instead of equally (needs ``NoiseFreeBaseline`` and
+            antithetic draws). The estimate of the summed gradient is a sum of per-target
+            means whose variances scale as ``|g_k|^2 / K_k``; with ``|g_k|`` proportional to the
+            error (eq. 32 is quadratic), ``K_k`` proportional to the error minimizes the total
+            variance for a fixed number of episodes. The estimate stays unbiased (each target's
+            mean is divided by its own ``K_k``) and the batch size stays fixed.
     """
 
     sigma: float = 0.1
@@ -204,9 +225,21 @@ class NodePerturbationConfig:
     max_step_norm: float | None = None
     sigma_reference_mm: float | None = None
     sigma_min: float = 1e-3
+    draws_by_error: bool = False
 
     def __post_init__(self) -> None:
         _positive("sigma", self.sigma)
+        if not isinstance(self.draws_by_error, bool):
+            raise ValueError(f"draws_by_error must be a bool, got {self.draws_by_error!r}")
+        if self.draws_by_error and (
+            self.sequential
+            or not self.antithetic
+            or not isinstance(self.baseline, NoiseFreeBaseline)
+        ):
+            raise ValueError(
+                "draws_by_error needs batched antithetic draws with NoiseFreeBaseline (the errors "
+                "come from the noise-free rollouts)"
+            )
         _positive("sigma_min", self.sigma_min)
         if self.sigma_reference_mm is not None:
             _positive("sigma_reference_mm", self.sigma_reference_mm)
@@ -232,6 +265,12 @@ class NodePerturbationConfig:
                 "sequential mode (one episode, one update) needs RunningBaseline: the noise-free "
                 "baseline is a second rollout per episode"
             )
+        if isinstance(self.step, AdamStep) and self.step.error_reference_mm is not None:
+            if not isinstance(self.baseline, NoiseFreeBaseline) or self.sequential:
+                raise ValueError(
+                    "AdamStep(error_reference_mm=...) needs NoiseFreeBaseline in batched mode: "
+                    "the errors come from the noise-free rollouts"
+                )
         if self.antithetic and not self.sequential and self.noise_draws % 2:
             raise ValueError(f"antithetic draws need an even noise_draws, got {self.noise_draws}")
         if self.max_step_norm is not None:
@@ -241,19 +280,21 @@ class NodePerturbationConfig:
     def default(cls) -> NodePerturbationConfig:
         """The tuned batched rule (the default of ``neuromotor train``).
 
-        8 targets x 32 antithetic draws + 8 noise-free baseline rollouts per update (264
-        episodes), sigma = 0.1 inside dt/tau scaled down with each target's error
-        (``sigma_reference_mm = 10``), Adam at 1e-2 for ``B_p, b_p`` and 1e-3 for ``J_p``,
-        both decaying to 0.3x over the budget (``DEFAULT_STEP``).
+        8 targets x 64 antithetic draws (shared among the targets in proportion to their errors)
+        + 8 noise-free baseline rollouts per update (520 episodes), sigma = 0.1 inside dt/tau
+        scaled down with each target's error (``sigma_reference_mm = 10``), Adam at 1e-2 for
+        ``B_p, b_p`` and 1e-3 for ``J_p`` scaled down with the mean error below 3 mm
+        (``DEFAULT_STEP``). docs/learning.md gives the measurements behind each choice.
         """
         return cls(
             sigma=0.1,
             baseline=NoiseFreeBaseline(),
             step=DEFAULT_STEP,
-            noise_draws=32,
+            noise_draws=64,
             antithetic=True,
             sigma_reference_mm=10.0,
             sigma_min=1e-3,
+            draws_by_error=True,
         )
 
     @classmethod
@@ -321,7 +362,8 @@ def eligibility(
         )
     r_prev = torch.tanh(x_p[:-1])  # r_{t-1}, eq. (8)
     wg = noise * weights[None, :, None]
-    e_J = torch.einsum("tbi,tbj->ij", wg, r_prev)  # eq. (15), one (N, T B) x (T B, N) product
+    # eq. (15) as one (N, T B) x (T B, N) product (a plain mm: einsum was 4x slower here)
+    e_J = wg.reshape(T * B, N).T @ r_prev.reshape(T * B, N)
     g_sum = wg.sum(0)  # (B, N): w_b sum_t gamma_t
     return Eligibility(J_p=e_J, B_p=g_sum.T @ u, b_p=g_sum.sum(0))  # eqs. (16), (17)
 
@@ -381,14 +423,15 @@ class NodePerturbation:
         self.config = config
         self.net = prep_net
         self.reacher = reacher
-        self.targets = targets.to(prep_net.J_p.dtype)
+        self.targets = targets.to(prep_net.J_p)
         self.generator = generator
         self.preparation_steps = _positive_int("preparation_steps", preparation_steps)
         self.params = [getattr(prep_net, name) for name in _PARAMS]
         n = targets.shape[0]
         ref = prep_net.J_p
-        self.R0 = torch.zeros(n, dtype=ref.dtype)  # RunningBaseline state, eq. (14)
-        self.R0_set = torch.zeros(n, dtype=torch.bool)
+        self.device = ref.device  # bookkeeping lives with the weights; noise is drawn on the CPU
+        self.R0 = torch.zeros(n, dtype=ref.dtype, device=ref.device)  # RunningBaseline, eq. (14)
+        self.R0_set = torch.zeros(n, dtype=torch.bool, device=ref.device)
         self.next_target = 0  # sequential mode: targets in turn
         self.last_error_mm: torch.Tensor | None = None  # noise-free errors, previous update
         self.optimizer = None
@@ -413,18 +456,18 @@ class NodePerturbation:
         """Noise (T, B, N) with std sigma[b] (B,) for episode b."""
         ref = self.net.J_p
         shape = (T, sigma.shape[0], self.net.n_neurons)
-        g = torch.randn(shape, generator=self.generator, dtype=ref.dtype)
-        return (g * sigma[None, :, None]).to(ref.device)
+        g = torch.randn(shape, generator=self.generator, dtype=ref.dtype)  # CPU: same draws on
+        return g.to(ref.device) * sigma[None, :, None]  # every device
 
     def target_sigmas(self, progress: float) -> torch.Tensor:
         """Noise std per target (n_targets,) at ``progress`` (see ``sigma_reference_mm``)."""
         c = self.config
         sigma = c.sigma_at(progress)
         n = self.targets.shape[0]
-        full = torch.full((n,), sigma, dtype=self.net.J_p.dtype)
+        full = torch.full((n,), sigma, dtype=self.net.J_p.dtype, device=self.device)
         if c.sigma_reference_mm is None or self.last_error_mm is None:
             return full
-        scaled = sigma * self.last_error_mm.to(full.dtype) / c.sigma_reference_mm
+        scaled = sigma * self.last_error_mm.to(full) / c.sigma_reference_mm
         return scaled.clamp(min=min(c.sigma_min, sigma), max=sigma)
 
     def step(self, progress: float) -> dict:
@@ -436,18 +479,70 @@ class NodePerturbation:
             the update, from the noise-free baseline rollouts; None with a running baseline),
             ``sigma``, ``step_norm``.
         """
+        e, info = self._batch(progress, gradient=not isinstance(self.config.step, PlainStep))
+        info["step_norm"] = self._apply(e, progress, info["noise_free_error_mm"])
+        if info["noise_free_error_mm"] is not None:
+            self.last_error_mm = info["noise_free_error_mm"].detach().clone()
+        return info
+
+    def estimate(self, progress: float = 0.0) -> tuple[Eligibility, dict]:
+        """The node-perturbation estimate of ``dL/dW`` from one batch, weights left unchanged.
+
+        Draws the batch's noise from the learner's generator (and, with a running baseline,
+        updates it) exactly as ``step`` would; useful to compare the estimate with the exact
+        gradient (``torch.autograd`` through ``reacher.loss_from_inputs``).
+
+        Returns:
+            ``Eligibility`` holding the estimates of ``dL/dJ_p``, ``dL/dB_p``, ``dL/db_p`` (the
+            mean loss over the batch's noisy episodes' targets, m^2 per unit weight), and the
+            info dict of ``step`` without ``step_norm``.
+        """
+        return self._batch(progress, gradient=True)
+
+    def draw_counts(self) -> torch.Tensor | None:
+        """Noisy episodes per target for the next update (``draws_by_error``), else None.
+
+        ``n_targets * noise_draws / 2`` antithetic pairs shared in proportion to the previous
+        update's noise-free errors, at least one pair per target (largest remainders).
+        """
+        c = self.config
+        if not c.draws_by_error or self.last_error_mm is None:
+            return None
+        n = self.targets.shape[0]
+        pairs = n * c.noise_draws // 2
+        err = self.last_error_mm.detach().double().cpu().clamp_min(0)
+        share = err / err.sum() if float(err.sum()) > 0 else torch.full((n,), 1.0 / n)
+        extra = share * (pairs - n)  # one pair each, the rest by error
+        k = extra.floor()
+        left = int(pairs - n - k.sum())
+        k[torch.argsort(extra - k, descending=True, stable=True)[:left]] += 1
+        return (2 * (k + 1)).long().to(self.device)
+
+    def _batch(self, progress: float, gradient: bool) -> tuple[Eligibility, dict]:
+        """Noise, the batched rollouts, the baseline and the weighted eligibility sum.
+
+        ``gradient``: weights ``w_b`` such that ``sum_b w_b e_b`` estimates ``dL/dW``
+        (``-(R_b - R0_b) gain / (B sigma_b^2)``); otherwise the paper's ``(R_b - R0_b) / B``.
+        """
         c = self.config
         sig_k = self.target_sigmas(progress)
         n = self.targets.shape[0]
         T = self.preparation_steps
         if c.sequential:
-            idx = torch.tensor([self.next_target])
+            idx = torch.tensor([self.next_target], device=self.device)
             self.next_target = (self.next_target + 1) % n
             noise = self._draw(T, sig_k[idx])
             n_noisy = 1
         else:
             K = c.noise_draws
-            idx = torch.arange(n).repeat(K)  # draw-major: b = k n + target
+            per_target = self.draw_counts()
+            if per_target is None:
+                idx = torch.arange(n, device=self.device).repeat(K)  # draw-major: b = k n + target
+            else:  # pairs per target: the first halves, then their antithetic partners
+                half_idx = torch.repeat_interleave(
+                    torch.arange(n, device=self.device), per_target // 2
+                )
+                idx = torch.cat([half_idx, half_idx])
             if c.antithetic:
                 half = self._draw(T, sig_k[idx[: n * K // 2]])
                 noise = torch.cat([half, -half], dim=1)  # pair b, b + nK/2: the same target
@@ -455,7 +550,7 @@ class NodePerturbation:
                 noise = self._draw(T, sig_k[idx])
             n_noisy = n * K
             if isinstance(c.baseline, NoiseFreeBaseline):
-                idx = torch.cat([idx, torch.arange(n)])
+                idx = torch.cat([idx, torch.arange(n, device=self.device)])
                 noise = torch.cat([noise, noise.new_zeros(T, n, noise.shape[2])], dim=1)
         targets = self.targets[idx]
         loss, x_p, u, error_mm = perturbed_rollout(self.reacher, self.net, targets, noise)
@@ -466,43 +561,43 @@ class NodePerturbation:
         if isinstance(c.baseline, NoiseFreeBaseline):
             noise_free, noise_free_mm = loss[n_noisy:], error_mm[n_noisy:]
             R0 = -noise_free[idx[:n_noisy]]
-            valid = torch.ones(n_noisy, dtype=torch.bool)
+            valid = torch.ones(n_noisy, dtype=torch.bool, device=self.device)
         else:
             tgt = idx[:n_noisy]
             R0, valid = self.R0[tgt].clone(), self.R0_set[tgt].clone()
             self._update_running(tgt, R[:n_noisy].detach())
         adv = torch.where(valid, R[:n_noisy] - R0, torch.zeros_like(R0))  # R - R0, eq. (13)
         w = torch.zeros_like(R)
-        if isinstance(c.step, PlainStep):
+        if not gradient:
             w[:n_noisy] = adv / n_noisy  # the paper's mean_b (R_b - R0_b) e_b, eqs. (15)-(17)
         else:  # -w_b e_b sums to the estimate of dL/dW: E[(R - R0) e] = sigma_b^2 ... dR/dW
             gain = self.net.noise_gain / self.net.alpha
-            w[:n_noisy] = -adv * gain / (n_noisy * sig_k[idx[:n_noisy]] ** 2)
+            tgt = idx[:n_noisy]
+            if c.sequential:  # one episode of one target estimates the mean over targets
+                w[:n_noisy] = -adv * gain / (n_noisy * sig_k[tgt] ** 2)
+            else:  # the sum over targets of each target's mean over its K_k draws, over n
+                draws = torch.bincount(tgt, minlength=n).to(adv)[tgt]
+                w[:n_noisy] = -adv * gain / (n * draws * sig_k[tgt] ** 2)
         e = eligibility(noise, x_p, u, w)
-        step_norm = self._apply(e, progress)
-        if noise_free_mm is not None:
-            self.last_error_mm = noise_free_mm.detach().clone()
-        return {
+        return e, {
             "episodes": len(idx),
             "loss": float(loss[:n_noisy].mean()),
             "noise_free_loss": noise_free,
             "noise_free_error_mm": noise_free_mm,
             "sigma": float(sig_k.mean()),
-            "step_norm": step_norm,
         }
 
     def _update_running(self, tgt: torch.Tensor, R: torch.Tensor) -> None:
         a = self.config.baseline.alpha_trace
-        n = self.targets.shape[0]
-        sums = torch.zeros(n, dtype=R.dtype).index_add_(0, tgt, R)
-        counts = torch.zeros(n, dtype=R.dtype).index_add_(0, tgt, torch.ones_like(R))
+        sums = torch.zeros_like(self.R0).index_add_(0, tgt, R)
+        counts = torch.zeros_like(self.R0).index_add_(0, tgt, torch.ones_like(R))
         seen = counts > 0
         mean = sums / counts.clamp(min=1)
         new = torch.where(self.R0_set, a * self.R0 + (1 - a) * mean, mean)  # eq. (14)
         self.R0 = torch.where(seen, new, self.R0)
         self.R0_set = self.R0_set | seen
 
-    def _apply(self, e: Eligibility, progress: float) -> float:
+    def _apply(self, e: Eligibility, progress: float, error_mm: torch.Tensor | None) -> float:
         c = self.config
         ed = e.as_dict()
         with torch.no_grad():
@@ -519,6 +614,9 @@ class NodePerturbation:
             for p, name in zip(self.params, _PARAMS, strict=True):
                 p.grad = ed[name].clone()
             lr = _geometric(c.step.lr, c.step.lr_final, progress)
+            if c.step.error_reference_mm is not None:  # error-scaled step
+                ratio = float(error_mm.mean()) / c.step.error_reference_mm
+                lr *= min(max(ratio, c.step.min_factor), 1.0)
             for group in self.optimizer.param_groups:
                 group["lr"] = lr * group["lr_factor"]
             self.optimizer.step()
@@ -556,11 +654,11 @@ class NodePerturbation:
                 )
             if (state["optimizer"] is None) != (self.optimizer is None):
                 raise ValueError("optimizer state does not match the step rule")
-            self.R0 = R0.to(self.R0.dtype).clone()
-            self.R0_set = R0_set.to(torch.bool).clone()
+            self.R0 = R0.to(self.R0).clone()
+            self.R0_set = R0_set.to(device=self.device, dtype=torch.bool).clone()
             self.next_target = int(state["next_target"])
             last = state["last_error_mm"]
-            self.last_error_mm = None if last is None else last.clone()
+            self.last_error_mm = None if last is None else last.to(self.device).clone()
             if self.optimizer is not None:
                 self.optimizer.load_state_dict(state["optimizer"])
             self.generator.set_state(state["generator"])

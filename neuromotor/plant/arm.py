@@ -7,6 +7,7 @@ geometry (eqs. 4-5) -> activation (eq. 1) -> muscle force (eqs. 2-3) -> joint to
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 from dataclasses import dataclass
 
@@ -202,6 +203,18 @@ class Arm(nn.Module):
 
         self._compiled = (K, torch.compile(chunk, dynamic=False, **compile_options), chunk)
         return self
+
+    @contextlib.contextmanager
+    def eager(self):
+        """Context in which ``rollout`` runs eagerly even if the arm is compiled.
+
+        For one-off rollouts of a new batch size (each would trigger a compilation).
+        """
+        saved, self._compiled = self._compiled, None
+        try:
+            yield self
+        finally:
+            self._compiled = saved
 
     def _compiled_rollout(self, state: ArmState, u: torch.Tensor) -> ArmState:
         K, fast, eager = self._compiled

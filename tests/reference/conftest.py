@@ -139,3 +139,36 @@ def opensim_forward():
         return run_opensim(json.loads(case_json))
 
     return lambda case: run(json.dumps(case, sort_keys=True))
+
+
+def joint_rms_deg(arm, case: dict, ref: dict) -> list[float]:
+    """RMS of neuromotor - OpenSim joint angles (shoulder, elbow) over the reference samples, deg.
+
+    Shared by the tests and ``generate_cases.py`` (which loads this file as a module).
+    """
+    import torch
+
+    from neuromotor.simulation import constant_excitations, simulate
+    from neuromotor.units import DEG
+
+    traj = simulate(
+        arm,
+        [math.radians(x) for x in case["q0_deg"]],
+        [math.radians(x) for x in case["qdot0_degps"]],
+        case["a0_all"],
+        constant_excitations(arm, case["excitations"]),
+        case["t_end"],
+        dtype=torch.float64,
+    )
+    t = traj.time_s.numpy()
+    rms = []
+    for j, col in enumerate(("shoulder_elv_deg", "elbow_flexion_deg")):
+        ours = np.interp(ref["time_s"], t, traj.q[:, 0, j].numpy() / DEG)
+        rms.append(float(np.sqrt(np.mean((ours - ref[col]) ** 2))))
+    return rms
+
+
+@pytest.fixture(scope="session")
+def joint_rms():
+    """``joint_rms_deg`` for the tests (conftest functions are not importable by name)."""
+    return joint_rms_deg

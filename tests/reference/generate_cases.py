@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import csv
 import importlib.util
-import math
 import sys
 from pathlib import Path
 
@@ -54,12 +53,9 @@ def read_case_csv(path: Path) -> dict:
 
 def report(cases: dict) -> None:
     """Joint-angle RMS errors (shoulder / elbow, deg) of several arm configurations."""
-    import torch
 
     from neuromotor.plant import Arm, CompliantTendon, MuscleGeometry, RigidTendon
     from neuromotor.plant.geometry import GeometryFit
-    from neuromotor.simulation import constant_excitations, simulate
-    from neuromotor.units import DEG
 
     no_jumps = MuscleGeometry(fit=GeometryFit(model_path_jumps=False))
     configs = {
@@ -76,20 +72,7 @@ def report(cases: dict) -> None:
         cells = []
         for name, case in cases.items():
             ref = read_case_csv(HERE / "data" / f"{name}.csv")
-            traj = simulate(
-                arm,
-                [math.radians(x) for x in case["q0_deg"]],
-                [math.radians(x) for x in case["qdot0_degps"]],
-                case["a0_all"],
-                constant_excitations(arm, case["excitations"]),
-                case["t_end"],
-                dtype=torch.float64,
-            )
-            t = traj.time_s.numpy()
-            rms = []
-            for j, col in enumerate(("shoulder_elv_deg", "elbow_flexion_deg")):
-                ours = np.interp(ref["time_s"], t, traj.q[:, 0, j].numpy() / DEG)
-                rms.append(float(np.sqrt(np.mean((ours - ref[col]) ** 2))))
+            rms = _conftest().joint_rms_deg(arm, case, ref)
             cells.append(f"{rms[0]:.2f} / {rms[1]:.2f}")
         print(f"{label:<24}" + "".join(f"{c:>18}" for c in cells), flush=True)
 

@@ -14,18 +14,14 @@ shoulder torque over the 50-60 deg cell; the ``no_jumps`` fit does not.
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 
 from neuromotor.plant import Arm, CompliantTendon, MuscleGeometry
 from neuromotor.plant.data import read_csv, read_json
 from neuromotor.plant.geometry import GeometryFit
-from neuromotor.simulation import constant_excitations, simulate
-from neuromotor.units import DEG
 
 DATA = Path(__file__).with_name("data")
 CASES = json.loads((DATA / "active_cases.json").read_text())["cases"]
@@ -75,25 +71,6 @@ def arms():
     }
 
 
-def _joint_rms_deg(arm: Arm, case: dict, ref: dict[str, np.ndarray]) -> list[float]:
-    """RMS of neuromotor - OpenSim joint angles over the reference samples, deg."""
-    traj = simulate(
-        arm,
-        [math.radians(x) for x in case["q0_deg"]],
-        [math.radians(x) for x in case["qdot0_degps"]],
-        case["a0_all"],
-        constant_excitations(arm, case["excitations"]),
-        case["t_end"],
-        dtype=torch.float64,
-    )
-    t = traj.time_s.numpy()
-    rms = []
-    for j, col in enumerate(JOINT_COLUMNS):
-        ours = np.interp(ref["time_s"], t, traj.q[:, 0, j].numpy() / DEG)
-        rms.append(float(np.sqrt(np.mean((ours - ref[col]) ** 2))))
-    return rms
-
-
 def _saved_case_params():
     params = []
     for name in CASES:
@@ -122,11 +99,13 @@ def test_saved_cases_stay_where_the_geometry_is_fitted(name):
 
 
 @pytest.mark.parametrize("name, geometry, substeps, rms_deg", _saved_case_params())
-def test_compliant_arm_matches_saved_opensim_case(arms, name, geometry, substeps, rms_deg):
+def test_compliant_arm_matches_saved_opensim_case(
+    arms, joint_rms, name, geometry, substeps, rms_deg
+):
     # measured (shoulder / elbow, deg), jumps x1: flexors 0.04/0.14, extensors 0.06/0.05,
     # cocontraction 3.10/1.40, raise_trilong 3.06/2.03; no_jumps x1: 0.07/0.61, 0.67/0.68,
     # 0.42/0.17, 0.78/0.18 (x2 within 0.02 deg of x1)
-    rms = _joint_rms_deg(arms[geometry, substeps], CASES[name], _read_case(name))
+    rms = joint_rms(arms[geometry, substeps], CASES[name], _read_case(name))
     assert max(rms) <= rms_deg, rms
 
 
@@ -165,7 +144,9 @@ def test_fresh_opensim_run_matches_the_saved_case(opensim_forward, name, atol_de
 
 @pytest.mark.opensim
 @pytest.mark.parametrize("geometry, rms_deg", [("jumps", 2.0), ("no_jumps", 2.0)])
-def test_compliant_arm_matches_a_fresh_opensim_case(opensim_forward, arms, geometry, rms_deg):
+def test_compliant_arm_matches_a_fresh_opensim_case(
+    opensim_forward, arms, joint_rms, geometry, rms_deg
+):
     ref = opensim_forward(FRESH_CASE)
-    rms = _joint_rms_deg(arms[geometry, 1], FRESH_CASE, ref)
+    rms = joint_rms(arms[geometry, 1], FRESH_CASE, ref)
     assert max(rms) <= rms_deg, rms
