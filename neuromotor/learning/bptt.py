@@ -18,10 +18,9 @@ import torch
 from torch import nn
 
 from ..rollout import Reacher
+from ._common import learner_inputs
 
 __all__ = ["BPTTConfig", "BPTT"]
-
-_PARAMS = ("J_p", "B_p", "b_p")
 
 
 @dataclass(frozen=True)
@@ -73,15 +72,10 @@ class BPTT:
     def __init__(
         self, config: BPTTConfig, prep_net: nn.Module, reacher: Reacher, targets: torch.Tensor
     ) -> None:
-        if not isinstance(config, BPTTConfig):
-            raise ValueError(f"config must be a BPTTConfig, got {type(config)}")
-        if not torch.is_tensor(targets) or targets.ndim != 2 or targets.shape[1] != 2:
-            raise ValueError("targets must be a (n_targets, 2) tensor, m")
+        self.targets, self.params = learner_inputs(config, BPTTConfig, prep_net, targets)
         self.config = config
         self.net = prep_net
         self.reacher = reacher
-        self.targets = targets.to(prep_net.J_p)
-        self.params = [getattr(prep_net, name) for name in _PARAMS]
         c = config
         self.optimizer = torch.optim.Adam(self.params, lr=c.lr, betas=(c.beta1, c.beta2), eps=c.eps)
 

@@ -64,6 +64,8 @@ from torch import nn
 
 from ..networks import PREPARATION_STEPS
 from ..rollout import Reacher
+from ._common import PARAMS as _PARAMS
+from ._common import learner_inputs
 
 __all__ = [
     "RunningBaseline",
@@ -76,8 +78,6 @@ __all__ = [
     "eligibility",
     "perturbed_rollout",
 ]
-
-_PARAMS = ("J_p", "B_p", "b_p")
 
 
 def _positive(name: str, v) -> float:
@@ -416,17 +416,14 @@ class NodePerturbation:
         generator: torch.Generator,
         preparation_steps: int = PREPARATION_STEPS,
     ) -> None:
-        if not isinstance(config, NodePerturbationConfig):
-            raise ValueError(f"config must be a NodePerturbationConfig, got {type(config)}")
-        if not torch.is_tensor(targets) or targets.ndim != 2 or targets.shape[1] != 2:
-            raise ValueError("targets must be a (n_targets, 2) tensor, m")
+        self.targets, self.params = learner_inputs(
+            config, NodePerturbationConfig, prep_net, targets
+        )
         self.config = config
         self.net = prep_net
         self.reacher = reacher
-        self.targets = targets.to(prep_net.J_p)
         self.generator = generator
         self.preparation_steps = _positive_int("preparation_steps", preparation_steps)
-        self.params = [getattr(prep_net, name) for name in _PARAMS]
         n = targets.shape[0]
         ref = prep_net.J_p
         self.device = ref.device  # bookkeeping lives with the weights; noise is drawn on the CPU
