@@ -298,6 +298,12 @@ def _add_fault_tolerance(sub) -> None:
     p = sub.add_parser("fault-tolerance", help="observability-Gramian analysis (Sec. IV-C)")
     p.add_argument("--checkpoint", required=True, metavar="DIR")
     p.add_argument("--horizon", type=_float, default=None, help="finite Gramian horizon, s")
+    p.add_argument(
+        "--gramian",
+        choices=["linearized", "trajectory"],
+        default="linearized",
+        help="the paper's uniform-slope Lyapunov Gramian, or one linearized along the reaches",
+    )
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_run_fault_tolerance)
 
@@ -307,7 +313,9 @@ def _run_fault_tolerance(args) -> None:
 
     if args.horizon is not None and not args.horizon > 0:
         raise CLIError(f"--horizon must be positive (s), got {args.horizon}")
-    result = fault_tolerance(args.checkpoint, args.out, horizon_s=args.horizon)
+    result = fault_tolerance(
+        args.checkpoint, args.out, horizon_s=args.horizon, gramian=args.gramian
+    )
     rho = {k: round(v["rho"], 3) for k, v in result["spearman"].items()}
     print(f"wrote {args.out}/results.json: Spearman rho per noise norm {rho}")
 

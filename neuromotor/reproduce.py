@@ -14,7 +14,8 @@
    inside the circle after ``iterations`` and ``long_iterations`` iterations (Fig. 8),
    targets on four smaller circles (Fig. 9), inverse-distance against random initialization
    (Fig. 10), latent spaces of 4 against 8 learned states (Fig. 11).
-6. ``fault-tolerance``: the observability-Gramian analysis (Fig. 12).
+6. ``fault-tolerance``: the observability-Gramian analysis (Fig. 12), with the paper's Gramian;
+   ``fault-tolerance-trajectory``: the same with the Gramian linearized along the reaches.
 7. ``floor``: the execution network's floor, Table II as written against the chosen
    initialization (first seed), and the chosen one for every seed.
 
@@ -515,28 +516,33 @@ def _step_generalization(run: _Run) -> None:
 
 
 def _step_fault(run: _Run) -> None:
-    from .analysis.fault_tolerance import RESULTS, fault_tolerance
+    from .analysis.fault_tolerance import GRAMIANS, RESULTS, fault_tolerance
 
     s = run.settings
-    d = run.out / "fault-tolerance"
-    if (d / RESULTS).exists():
-        r = json.loads((d / RESULTS).read_text())
-    else:
-        r = fault_tolerance(
-            run.out / f"learning/np-two-rnn-seed{s.seeds[0]}",
-            d,
-            norms=s.fault_norms,
-            n_targets=s.fault_targets,
-            device=run.device,
-        )
-    rhos = {k: v["rho"] for k, v in r["spearman"].items()}
-    run.results["fault_tolerance"] = {
-        "training_seed": r["training_seed"],
-        "spearman_rho": rhos,
-        "grows_with_norm": r["grows_with_norm"],
-        "mean_deviation_mm": r["mean_deviation_mm"],
-        "falls_with_set": bool(all(v <= -0.8 for v in rhos.values())),
-    }
+    summary = {}
+    for gramian in GRAMIANS:  # the paper's, then the one linearized along the reaches
+        name = "fault-tolerance" if gramian == "linearized" else f"fault-tolerance-{gramian}"
+        d = run.out / name
+        if (d / RESULTS).exists():
+            r = json.loads((d / RESULTS).read_text())
+        else:
+            r = fault_tolerance(
+                run.out / f"learning/np-two-rnn-seed{s.seeds[0]}",
+                d,
+                norms=s.fault_norms,
+                n_targets=s.fault_targets,
+                gramian=gramian,
+                device=run.device,
+            )
+        rhos = {k: v["rho"] for k, v in r["spearman"].items()}
+        summary[gramian] = {
+            "training_seed": r["training_seed"],
+            "spearman_rho": rhos,
+            "grows_with_norm": r["grows_with_norm"],
+            "mean_deviation_mm": r["mean_deviation_mm"],
+            "falls_with_set": bool(all(v <= -0.8 for v in rhos.values())),
+        }
+    run.results["fault_tolerance"] = summary
 
 
 def _step_floor(run: _Run) -> None:
@@ -586,6 +592,7 @@ _FIGURES = {
     "generalization/fig10_idw_vs_random.png": "fig10_idw_vs_random.png",
     "generalization/fig11_latent_bases.png": "fig11_latent_bases.png",
     "fault-tolerance/fig12_fault_tolerance.png": "fig12_fault_tolerance.png",
+    "fault-tolerance-trajectory/fig12_fault_tolerance.png": "fig12_fault_tolerance_trajectory.png",
 }
 
 
@@ -682,15 +689,21 @@ def _rows(r: dict, s: ReproduceSettings) -> list[dict]:
             "setting": f"training and search seeds {seeds}",
             "meets": G["idw_faster"],
         },
+    ] + [
         {
-            "experiment": "Fault tolerance: deviation falls with the eigenvector set (Fig. 12)",
+            "experiment": "Fault tolerance: deviation falls with the eigenvector set (Fig. 12), "
+            + label,
             "paper": "falls with the set index, grows with the noise",
             "measured": "Spearman rho per norm "
-            + ", ".join(f"{k}: {v:.2f}" for k, v in F["spearman_rho"].items())
-            + f"; grows with norm: {'yes' if F['grows_with_norm'] else 'no'}",
-            "setting": f"training seed {F['training_seed']}",
-            "meets": F["falls_with_set"] and F["grows_with_norm"],
-        },
+            + ", ".join(f"{k}: {v:.2f}" for k, v in F[g]["spearman_rho"].items())
+            + f"; grows with norm: {'yes' if F[g]['grows_with_norm'] else 'no'}",
+            "setting": f"training seed {F[g]['training_seed']}",
+            "meets": F[g]["falls_with_set"] and F[g]["grows_with_norm"],
+        }
+        for g, label in (
+            ("linearized", "paper's Gramian (slope 0.8)"),
+            ("trajectory", "Gramian linearized along the reaches"),
+        )
     ]
     B = r["bptt"]
     rows.append(

@@ -502,6 +502,8 @@ def train(
             loop["episodes"] += out["episodes"]
             loop["updates"] += 1
             loop["train_curve"].append([loop["episodes"], out["loss"]])
+            if out.get("reset"):  # AdamStep.divergence_ratio: back to the best weights
+                loop.setdefault("resets", []).append(loop["episodes"])
             bar.update(min(out["episodes"], config.episodes - bar.n))
             if out.get("noise_free_error_mm") is not None:
                 err = float(out["noise_free_error_mm"].mean())
@@ -580,6 +582,7 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
         "train_loss_curve": _thin(loop["train_curve"], 2000),
         "first_episode_below_mm": loop["first_below_mm"],
         "stopped_early": loop["stopped_early"],
+        "divergence_resets": loop.get("resets", []),
         **_floor(config, s),
         "norms": {**_norms(s.net), "x0_mean_norm": ev["x0_mean_norm"]},
         "config": config.to_dict(),

@@ -13,6 +13,7 @@ from neuromotor.analysis.gramian import (
     eigen_direction_sets,
     execution_system_matrix,
     observability_gramian,
+    trajectory_gramian,
 )
 from neuromotor.evaluation import load_trained
 from neuromotor.training import TrainingConfig, train
@@ -70,6 +71,22 @@ def test_eigenvalues_are_the_gramian_of_the_linearized_execution_network(checkpo
     assert (flat[1:] <= flat[:-1]).all()
 
 
+def test_trajectory_gramian_option_uses_the_learned_reaches(checkpoint, tmp_path):
+    r = fault_tolerance(
+        checkpoint, tmp_path, norms=(1.0,), n_targets=2, signs="positive", gramian="trajectory"
+    )
+    assert r["gramian"] == "trajectory"
+    assert (tmp_path / "fig12_fault_tolerance.png").exists()
+    _, setup, _ = load_trained(checkpoint)
+    with torch.no_grad():
+        x0 = setup.net.final_state(setup.task.input(setup.targets[[0, 4]]))
+    Q = trajectory_gramian(setup.reacher.exec_net, x0, 270, 1e-3)
+    expected = eigen_direction_sets(Q).eigenvalues
+    torch.testing.assert_close(torch.tensor(r["eigenvalues"], dtype=torch.float64), expected)
+    # eq. (38) without the slope factor: the predicted energy is r^2 times the mean eigenvalue
+    np.testing.assert_allclose(r["predicted_excitation_error"]["1"], expected.mean(dim=1).numpy())
+
+
 @pytest.mark.parametrize(("r1", "ratio_tol"), [(0.002, 0.05)])
 def test_small_deviations_are_linear_in_the_norm(checkpoint, tmp_path, r1, ratio_tol):
     """To first order the final hand deviation is proportional to the noise norm."""
@@ -90,6 +107,7 @@ def test_small_deviations_are_linear_in_the_norm(checkpoint, tmp_path, r1, ratio
         ({"norms": (1.0, -2.0)}, "non-empty sequence of positive"),
         ({"norms": (1.0, 1.0)}, "distinct"),
         ({"signs": "negative"}, "signs must be one of"),
+        ({"gramian": "exact"}, "gramian must be one of"),
         ({"n_sets": 7}, "positive divisor of N=200"),
         ({"chunk_rows": 0}, "chunk_rows must be"),
         ({"horizon_s": -0.27}, "horizon_s must be"),

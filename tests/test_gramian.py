@@ -16,7 +16,9 @@ from neuromotor.analysis import (
     noise_along_directions,
     observability_gramian,
     output_energy,
+    trajectory_gramian,
 )
+from neuromotor.networks import ExecutionRNN
 
 TAU_S = 0.01  # the paper's neuron time constant
 T2_S = 0.27  # the paper's execution time
@@ -168,3 +170,54 @@ def test_noise_along_directions():
         noise_along_directions(x0, torch.zeros(1, 10), norms)
     with pytest.raises(ValueError, match="columns"):
         noise_along_directions(x0, torch.ones(1, 9), norms)
+
+
+# ---------------------------------------------------------------------- trajectory Gramian
+@pytest.fixture(scope="module")
+def small_execution_network():
+    net = ExecutionRNN(generator=5, n_neurons=40, dtype=torch.float64)
+    x0 = torch.randn(3, 40, generator=torch.Generator().manual_seed(1), dtype=torch.float64)
+    return net, x0
+
+
+def test_trajectory_gramian_is_the_output_energy_of_small_deviations(small_execution_network):
+    """dx^T Q dx equals the summed energy of the excitation change, by central differences."""
+    net, x0 = small_execution_network
+    steps, dt, eps = 60, 1e-3, 1e-6
+    Q = trajectory_gramian(net, x0, steps, dt)
+    torch.testing.assert_close(Q, Q.T)
+    assert torch.linalg.eigvalsh(Q).min() > -1e-12 * torch.linalg.eigvalsh(Q).max()
+    dx = torch.randn(4, 40, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    with torch.no_grad():
+        energy = torch.zeros(4, dtype=torch.float64)
+        for i in range(x0.shape[0]):  # mean over the linearization points, as Q
+            plus = net.excitations(x0[i] + eps * dx, steps)
+            minus = net.excitations(x0[i] - eps * dx, steps)
+            dz = (plus - minus) / (2 * eps)  # (steps, 4, d)
+            energy += dt * (dz**2).sum(dim=(0, 2)) / x0.shape[0]
+    quad = torch.einsum("bi,ij,bj->b", dx, Q, dx)
+    torch.testing.assert_close(quad, energy, rtol=1e-6, atol=1e-12)
+
+
+def test_trajectory_gramian_leaves_the_network_unchanged(small_execution_network):
+    net, x0 = small_execution_network
+    f32 = ExecutionRNN(generator=5, n_neurons=40)
+    before = f32.J_e.clone()
+    Q = trajectory_gramian(f32, x0.float(), 10, 1e-3)
+    assert Q.dtype == torch.float64 and f32.J_e.dtype == torch.float32
+    torch.testing.assert_close(f32.J_e, before)
+
+
+@pytest.mark.parametrize(
+    ("x0", "steps", "dt", "match"),
+    [
+        (torch.zeros(40), 10, 1e-3, "x0 must have shape"),
+        (torch.full((1, 40), float("nan")), 10, 1e-3, "x0 must be finite"),
+        (torch.zeros(1, 40), 0, 1e-3, "steps must be a positive integer"),
+        (torch.zeros(1, 40), 10, 0.0, "dt_s"),
+    ],
+)
+def test_trajectory_gramian_bad_input(small_execution_network, x0, steps, dt, match):
+    net, _ = small_execution_network
+    with pytest.raises(ValueError, match=match):
+        trajectory_gramian(net, x0.double(), steps, dt)

@@ -254,6 +254,60 @@ def test_state_dict_round_trip_continues_identically(task64, arm64):
         assert torch.equal(getattr(prep_a, name), getattr(prep_b, name))
 
 
+def _guarded(task, arm, ratio: float = 2.5):
+    targets = task.targets(dtype=F64)[[0, 4]]
+    cfg = NodePerturbationConfig(
+        sigma=0.1, step=AdamStep(lr=1e-3, divergence_ratio=ratio), noise_draws=2
+    )
+    prep, reacher = _small(task, arm, 8)
+    gen = torch.Generator().manual_seed(1)
+    return prep, NodePerturbation(cfg, prep, reacher, targets, gen, preparation_steps=P)
+
+
+def test_divergence_guard_returns_to_the_best_weights(task64, arm64):
+    prep, learner = _guarded(task64, arm64)
+    first = learner.step(0.0)
+    assert first["reset"] is False and learner.best is not None
+    best = [t.clone() for t in learner.best["params"]]
+    assert learner.best["error"] == pytest.approx(float(first["noise_free_error_mm"].mean()))
+    assert not torch.equal(prep.b_p, best[2])  # the first update moved the weights
+    # pretend the best weights were far better than the current ones (an untrained small network
+    # barely moves the hand, so a real divergence is hard to provoke here)
+    true_best = learner.best["error"]
+    learner.best["error"] = 1e-3 * true_best
+    out = learner.step(0.1)
+    assert float(out["noise_free_error_mm"].mean()) > 2.5 * learner.best["error"]
+    assert out["reset"] is True and out["step_norm"] == 0.0 and learner.resets == 1
+    for p, b in zip((prep.J_p, prep.B_p, prep.b_p), best, strict=True):
+        assert torch.equal(p, b)
+    assert learner.backoff_scale == 0.5 and not learner.optimizer.state
+    assert torch.equal(learner.last_error_mm, learner.best["error_mm"])
+    learner.best["error"] = true_best
+    again = learner.step(0.2)  # at the best weights: no reset, the multiplier recovers
+    assert float(again["noise_free_error_mm"].mean()) == pytest.approx(true_best)
+    assert again["reset"] is False
+    assert learner.backoff_scale == pytest.approx(0.5 * 2 ** (1 / 50))
+
+
+def test_divergence_guard_state_round_trip(task64, arm64):
+    prep_a, a = _guarded(task64, arm64)
+    a.step(0.0)
+    true_best = a.best["error"]
+    a.best["error"] *= 1e-3  # as above: force a reset
+    assert a.step(0.1)["reset"]
+    a.best["error"] = true_best
+    state, weights = a.state_dict(), {k: v.clone() for k, v in prep_a.state_dict().items()}
+    a.step(0.2)
+    prep_b, b = _guarded(task64, arm64)
+    prep_b.load_state_dict(weights)
+    b.load_state_dict(state)
+    assert b.resets == 1 and b.backoff_scale == 0.5
+    b.step(0.2)
+    for name in ("J_p", "B_p", "b_p"):
+        assert torch.equal(getattr(prep_a, name), getattr(prep_b, name))
+    assert a.backoff_scale == b.backoff_scale
+
+
 # ---------------------------------------------------------------------- configuration errors
 @pytest.mark.parametrize(
     "kwargs, match",
@@ -274,6 +328,10 @@ def test_state_dict_round_trip_continues_identically(task64, arm64):
             "NoiseFreeBaseline",
         ),
         ({"draws_by_error": True, "antithetic": False}, "draws_by_error"),
+        (
+            {"step": AdamStep(divergence_ratio=2.0), "baseline": RunningBaseline()},
+            "NoiseFreeBaseline",
+        ),
         ({"sigma_reference_mm": -1.0}, "sigma_reference_mm"),
         ({"sigma_min": 0.0}, "sigma_min"),
     ],
@@ -290,6 +348,10 @@ def test_bad_config_raises(kwargs, match):
         (lambda: PlainStep(eta=-1.0), "eta"),
         (lambda: AdamStep(lr=0.0), "lr"),
         (lambda: AdamStep(beta1=1.0), "beta1"),
+        (lambda: AdamStep(divergence_ratio=1.0), "divergence_ratio"),
+        (lambda: AdamStep(divergence_ratio=float("inf")), "divergence_ratio"),
+        (lambda: AdamStep(backoff=1.0), "backoff"),
+        (lambda: AdamStep(recovery_updates=0), "recovery_updates"),
     ],
 )
 def test_bad_options_raise(make, match):

@@ -9,6 +9,7 @@ from neuromotor.analysis.gramian import (
     noise_along_directions,
     observability_gramian,
     output_energy,
+    trajectory_gramian,
 )
 
 __all__ = [
@@ -20,4 +21,5 @@ __all__ = [
     "noise_along_directions",
     "observability_gramian",
     "output_energy",
+    "trajectory_gramian",
 ]

@@ -10,6 +10,13 @@ deviation of one perturbed reach is the distance between its final hand position
 unperturbed reach from the same state, mm; ``deviation_mm[norm][set]`` is its mean over the set's
 8 eigenvectors, both signs and the targets.
 
+Gramians. ``gramian="linearized"`` (default) is the paper's: the Lyapunov Gramian of the network
+linearized with one tanh slope for every neuron (eqs. 34-38). ``gramian="trajectory"`` is the
+empirical Gramian of the network linearized along the learned reaches themselves
+(`trajectory_gramian`: exact tanh slopes and clipping, the execution horizon t2 unless
+``horizon_s``); it ranks directions by how much they really change the excitations from the
+learned states. docs/experiments/fault_tolerance.md compares the two.
+
 Signs. An eigenvector is defined up to its sign, so each direction is applied with both signs
 (``+r e`` and ``-r e``) and the two deviations are averaged (``signs="both"``, the default);
 ``signs="positive"`` uses ``+r e`` only (half the rollouts).
@@ -34,19 +41,22 @@ import scipy.stats
 import torch
 
 from ..evaluation import load_trained
+from ..networks import EXECUTION_STEPS
 from ..units import MM
 from .gramian import (
     eigen_direction_sets,
     execution_system_matrix,
     noise_along_directions,
     observability_gramian,
+    trajectory_gramian,
 )
 
-__all__ = ["DEFAULT_NORMS", "SIGNS", "execution_weights", "fault_tolerance", "RESULTS"]
+__all__ = ["DEFAULT_NORMS", "SIGNS", "GRAMIANS", "execution_weights", "fault_tolerance", "RESULTS"]
 
 RESULTS = "results.json"
 DEFAULT_NORMS = (0.5, 1.0, 2.0, 4.0)
 SIGNS = ("both", "positive")
+GRAMIANS = ("linearized", "trajectory")
 
 
 def execution_weights(exec_net) -> tuple[torch.Tensor, torch.Tensor]:
@@ -89,6 +99,7 @@ def fault_tolerance(
     n_targets: int = 8,
     *,
     signs: str = "both",
+    gramian: str = "linearized",
     slope: float = 0.8,
     n_sets: int = 25,
     chunk_rows: int = 4000,
@@ -101,12 +112,14 @@ def fault_tolerance(
         checkpoint_dir: a training run directory (holds ``checkpoint.pt``).
         out_dir: directory for ``results.json`` and ``fig12_fault_tolerance.png`` (created).
         norms: Euclidean norms of the noise, potential units (default ``DEFAULT_NORMS``).
-        horizon_s: horizon of the Gramian, s (None: infinite, the paper's choice; the
-            execution lasts t2 = 0.27 s).
+        horizon_s: horizon of the Gramian, s (None: infinite for the linearized Gramian, the
+            paper's choice, and the execution's t2 = 0.27 s for the trajectory Gramian).
         n_targets: how many of the circle's learned targets (evenly spaced, starting at A)
             receive the noise: 8 (all), 4 (A, C, E, G), 2 or 1.
         signs: ``"both"`` or ``"positive"`` (see the module docstring).
-        slope: linearization slope of tanh (0.8, eq. 34).
+        gramian: ``"linearized"`` (the paper's, eqs. 34-38) or ``"trajectory"`` (linearized
+            along the learned reaches, see the module docstring).
+        slope: linearization slope of tanh (0.8, eq. 34; linearized Gramian only).
         n_sets: number of eigenvector sets (25 of 8 for N = 200); must divide N.
         chunk_rows: most rows per rollout.
         figures: write Fig. 12.
@@ -119,7 +132,8 @@ def fault_tolerance(
         ``rho`` and ``p_value`` of the set index against the mean deviation
         (``scipy.stats.spearmanr``); ``grows_with_norm`` (the mean over sets increases with the
         norm); ``eigenvalues`` (n_sets, set_size) of ``Q``, s; ``predicted_excitation_error``
-        ``[norm][set]`` = ``slope^2 r^2`` times the set's mean eigenvalue (eq. 38); the targets,
+        ``[norm][set]`` = ``r^2`` times the set's mean eigenvalue, times ``slope^2`` for the
+        linearized Gramian (eq. 38); ``gramian``; the targets,
         ``learned_state_norm``, ``baseline_error_mm`` (the unperturbed reaches' errors),
         ``rollouts``, ``wall_time_s`` and the settings.
 
@@ -130,6 +144,8 @@ def fault_tolerance(
     values = _check_norms(norms)
     if signs not in SIGNS:
         raise ValueError(f"signs must be one of {SIGNS}, got {signs!r}")
+    if gramian not in GRAMIANS:
+        raise ValueError(f"gramian must be one of {GRAMIANS}, got {gramian!r}")
     if isinstance(chunk_rows, bool) or not isinstance(chunk_rows, int) or chunk_rows < 1:
         raise ValueError(f"chunk_rows must be a positive integer, got {chunk_rows!r}")
     config, setup, _ = load_trained(checkpoint_dir, device)
@@ -143,17 +159,22 @@ def fault_tolerance(
         raise ValueError(f"n_sets must be a positive divisor of N={N}, got {n_sets!r}")
     set_size = N // n_sets
 
-    A_over_tau = execution_system_matrix(J, tau_s=exec_net.tau_s, slope=slope)  # eqs. (34)-(35)
-    Q = observability_gramian(A_over_tau, V, horizon_s=horizon_s)  # eq. (38)
-    sets = eigen_direction_sets(Q, n_sets=n_sets, set_size=set_size)
-    dirs = sets.directions.reshape(N, N)  # rows sorted by descending eigenvalue
-    if signs == "both":
-        dirs = torch.cat([dirs, -dirs])  # (2N, N): +e, then -e
-
     dtype = J.dtype
     with torch.no_grad():
         x0 = setup.net.final_state(task.input(targets))  # (k, N) learned states
         p0, _ = reacher.final_hand(x0)
+    if gramian == "linearized":
+        A_over_tau = execution_system_matrix(J, tau_s=exec_net.tau_s, slope=slope)  # (34)-(35)
+        Q = observability_gramian(A_over_tau, V, horizon_s=horizon_s)  # eq. (38)
+        factor = slope**2
+    else:
+        steps = EXECUTION_STEPS if horizon_s is None else max(1, round(horizon_s / exec_net.dt_s))
+        Q = trajectory_gramian(exec_net, x0, steps, exec_net.dt_s)
+        factor = 1.0  # the exact slopes are inside Q
+    sets = eigen_direction_sets(Q, n_sets=n_sets, set_size=set_size)
+    dirs = sets.directions.reshape(N, N)  # rows sorted by descending eigenvalue
+    if signs == "both":
+        dirs = torch.cat([dirs, -dirs])  # (2N, N): +e, then -e
     baseline_err = task.final_error_mm(p0, targets)
     k = len(idx)
     n_dirs = dirs.shape[0]
@@ -180,7 +201,7 @@ def fault_tolerance(
         deviation_max[key] = per_set.max(dim=1).values.tolist()
         rho, p_value = scipy.stats.spearmanr(np.arange(n_sets), mean.cpu().numpy())
         spearman[key] = {"rho": float(rho), "p_value": float(p_value)}
-        predicted[key] = (slope**2 * r**2 * eig_mean).tolist()  # eq. (38): e = slope^2 dx^T Q dx
+        predicted[key] = (factor * r**2 * eig_mean).tolist()  # eq. (38): e = slope^2 dx^T Q dx
     overall = [float(np.mean(deviation[f"{r:g}"])) for r in values]
     order = np.argsort(values)
     out = {
@@ -188,6 +209,7 @@ def fault_tolerance(
         "training_seed": config.seed,
         "norms": list(values),
         "signs": signs,
+        "gramian": gramian,
         "slope": slope,
         "horizon_s": horizon_s,
         "tau_s": exec_net.tau_s,
@@ -215,7 +237,7 @@ def fault_tolerance(
         plot_fault_tolerance(
             deviation,
             out_dir / "fig12_fault_tolerance.png",
-            title=f"noise along Q's eigenvectors, {k} targets, signs: {signs}",
+            title=f"noise along the {gramian} Gramian's eigenvectors, {k} targets, signs: {signs}",
         )
     out["wall_time_s"] = time.perf_counter() - t_start
     (out_dir / RESULTS).write_text(json.dumps(out, indent=1))

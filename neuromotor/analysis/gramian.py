@@ -17,6 +17,18 @@ which for ``T = inf`` solves ``(A/tau)^T Q + Q (A/tau) + V_e^T V_e = 0`` and for
 ``Q`` (`excitation_error`), as in eq. (38). Using ``A`` instead of ``A / tau`` would give
 ``Q / tau`` (for T = inf): the same eigenvectors and eigenvalue order, scaled eigenvalues.
 
+Trajectory Gramian (option). The uniform slope is a poor model of a learned state, where many
+neurons sit far from 0 (``tanh'`` between 0 and 1) and some excitations are clipped at 0 or 1.
+`trajectory_gramian` linearizes the network along its actual reaches instead: with
+``J_t = dz(t) / dx_e(0)`` (autograd through ``tanh``, the recurrence and the clip; a clipped
+excitation has zero derivative),
+
+    Q_traj = mean over the learned states of  sum_k dt J_{t_k}^T J_{t_k}      (units: s),
+
+the empirical observability Gramian of the execution network around those reaches over the
+execution horizon. The exact slopes are inside it, so eq. (38) reads ``e = dx^T Q_traj dx``
+without the ``slope^2`` factor.
+
 Numerics are float64 NumPy/SciPy; inputs may be torch tensors or NumPy arrays, outputs are
 float64 CPU torch tensors.
 """
@@ -36,6 +48,7 @@ __all__ = [
     "execution_system_matrix",
     "observability_gramian",
     "excitation_error",
+    "trajectory_gramian",
     "output_energy",
     "DirectionSets",
     "eigen_direction_sets",
@@ -146,6 +159,45 @@ def observability_gramian(A_over_tau, C, horizon_s: float | None = None) -> torc
         Q = Q - E.T @ Q @ E
     Q = 0.5 * (Q + Q.T)  # remove the solver's round-off asymmetry
     return torch.from_numpy(Q)
+
+
+def trajectory_gramian(exec_net, x0, steps: int, dt_s: float) -> torch.Tensor:
+    """Empirical observability Gramian of an execution network along its reaches from ``x0``.
+
+    ``Q = mean_i sum_{k < steps} dt J_ik^T J_ik`` with ``J_ik = dz(t_k) / dx_e(0)`` at
+    ``x_e(0) = x0[i]`` (forward-mode autograd through ``exec_net.excitations`` in float64, the
+    k-th excitation read out from ``x_e[k]``); see the module docstring.
+
+    Args:
+        exec_net: an ``ExecutionRNN`` or ``OneRNN`` (anything with ``excitations(x0, steps)``
+            and buffers/parameters that ``.double()`` converts); it is copied, not changed.
+        x0: (k, N) initial states the network is linearized around (the learned states).
+        steps: execution steps of the horizon (270: t2 = 0.27 s).
+        dt_s: network time step, s.
+
+    Returns:
+        (N, N) float64 symmetric positive semi-definite ``Q_traj``, s.
+    """
+    import copy
+
+    x0 = torch.as_tensor(x0)
+    if x0.ndim != 2 or x0.shape[0] < 1:
+        raise ValueError(f"x0 must have shape (k, N) with k >= 1, got {tuple(x0.shape)}")
+    if not torch.isfinite(x0).all():
+        raise ValueError("x0 must be finite")
+    if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+        raise ValueError(f"steps must be a positive integer, got {steps!r}")
+    dt = _check_positive(dt_s, "dt_s")
+    net = copy.deepcopy(exec_net).to(device="cpu", dtype=torch.float64)
+
+    def outputs(x: torch.Tensor) -> torch.Tensor:  # (N,) -> (steps, d)
+        return net.excitations(x[None], steps)[:, 0, :]
+
+    with torch.no_grad():
+        jac = torch.func.vmap(torch.func.jacfwd(outputs))(x0.detach().cpu().double())
+    jac = jac.reshape(x0.shape[0], -1, x0.shape[1])  # (k, steps * d, N)
+    Q = dt * torch.einsum("kon,kom->nm", jac, jac) / x0.shape[0]
+    return 0.5 * (Q + Q.T)
 
 
 def excitation_error(Q, dx, slope: float = 0.8) -> torch.Tensor:

@@ -149,6 +149,15 @@ class AdamStep:
             error as a plain gradient step would (Adam's normalization removes that), without a
             schedule tied to the budget (None: no scaling).
         min_factor: lower bound of the error-scaled factor.
+        divergence_ratio: divergence guard (needs ``NoiseFreeBaseline``): when the mean
+            noise-free error of an update exceeds ``divergence_ratio`` times the best seen so
+            far, the weights go back to the best ones, Adam's moments are reset, that update is
+            skipped and the step size is multiplied by ``backoff``; every later update without a
+            reset lets the multiplier recover by ``1 / backoff ** (1 / recovery_updates)``, up to
+            1. The noise-free errors have no noise, so a rise is a step that overshot, not a
+            noisy reading (None: no guard).
+        backoff: step-size factor per reset, in (0, 1).
+        recovery_updates: updates without a reset that undo one back-off.
     """
 
     lr: float = 1e-3
@@ -159,9 +168,19 @@ class AdamStep:
     J_p_lr_factor: float = 1.0
     error_reference_mm: float | None = None
     min_factor: float = 0.01
+    divergence_ratio: float | None = None
+    backoff: float = 0.5
+    recovery_updates: int = 50
 
     def __post_init__(self) -> None:
         _positive("lr", self.lr)
+        if self.divergence_ratio is not None and not (
+            _positive("divergence_ratio", self.divergence_ratio) > 1
+        ):
+            raise ValueError(f"divergence_ratio must be > 1 or None, got {self.divergence_ratio!r}")
+        if isinstance(self.backoff, bool) or not (0 < self.backoff < 1):
+            raise ValueError(f"backoff must be in (0, 1), got {self.backoff!r}")
+        _positive_int("recovery_updates", self.recovery_updates)
         if self.error_reference_mm is not None:
             _positive("error_reference_mm", self.error_reference_mm)
         if isinstance(self.min_factor, bool) or not (0 < self.min_factor <= 1):
@@ -176,9 +195,12 @@ class AdamStep:
         _positive("eps", self.eps)
 
 
-DEFAULT_STEP = AdamStep(lr=1e-2, J_p_lr_factor=0.1, error_reference_mm=3.0, min_factor=0.01)
+DEFAULT_STEP = AdamStep(
+    lr=1e-2, J_p_lr_factor=0.1, error_reference_mm=3.0, min_factor=0.01, divergence_ratio=2.5
+)
 """The default step: Adam, 1e-2 for B_p and b_p and 1e-3 for J_p, scaled down with the mean error
-below 3 mm."""
+below 3 mm; back to the best weights, at half the step, when the error exceeds 2.5 times the
+best."""
 
 _BASELINES = (RunningBaseline, NoiseFreeBaseline)
 _STEPS = (PlainStep, AdamStep)
@@ -265,11 +287,14 @@ class NodePerturbationConfig:
                 "sequential mode (one episode, one update) needs RunningBaseline: the noise-free "
                 "baseline is a second rollout per episode"
             )
-        if isinstance(self.step, AdamStep) and self.step.error_reference_mm is not None:
+        if isinstance(self.step, AdamStep) and (
+            self.step.error_reference_mm is not None or self.step.divergence_ratio is not None
+        ):
             if not isinstance(self.baseline, NoiseFreeBaseline) or self.sequential:
                 raise ValueError(
-                    "AdamStep(error_reference_mm=...) needs NoiseFreeBaseline in batched mode: "
-                    "the errors come from the noise-free rollouts"
+                    "AdamStep(error_reference_mm=... or divergence_ratio=...) needs "
+                    "NoiseFreeBaseline in batched mode: the errors come from the noise-free "
+                    "rollouts"
                 )
         if self.antithetic and not self.sequential and self.noise_draws % 2:
             raise ValueError(f"antithetic draws need an even noise_draws, got {self.noise_draws}")
@@ -283,8 +308,9 @@ class NodePerturbationConfig:
         8 targets x 64 antithetic draws (shared among the targets in proportion to their errors)
         + 8 noise-free baseline rollouts per update (520 episodes), sigma = 0.1 inside dt/tau
         scaled down with each target's error (``sigma_reference_mm = 10``), Adam at 1e-2 for
-        ``B_p, b_p`` and 1e-3 for ``J_p`` scaled down with the mean error below 3 mm
-        (``DEFAULT_STEP``). docs/learning.md gives the measurements behind each choice.
+        ``B_p, b_p`` and 1e-3 for ``J_p`` scaled down with the mean error below 3 mm, with the
+        divergence guard at 2.5 times the best error (``DEFAULT_STEP``). docs/learning.md gives
+        the measurements behind each choice.
         """
         return cls(
             sigma=0.1,
@@ -432,6 +458,9 @@ class NodePerturbation:
         self.next_target = 0  # sequential mode: targets in turn
         self.last_error_mm: torch.Tensor | None = None  # noise-free errors, previous update
         self.optimizer = None
+        self.backoff_scale = 1.0  # AdamStep.divergence_ratio: step multiplier
+        self.best: dict | None = None  # best weights so far and their noise-free errors
+        self.resets = 0
         if isinstance(config.step, AdamStep):
             s = config.step
             groups = [
@@ -477,9 +506,15 @@ class NodePerturbation:
             ``sigma``, ``step_norm``.
         """
         e, info = self._batch(progress, gradient=not isinstance(self.config.step, PlainStep))
-        info["step_norm"] = self._apply(e, progress, info["noise_free_error_mm"])
-        if info["noise_free_error_mm"] is not None:
-            self.last_error_mm = info["noise_free_error_mm"].detach().clone()
+        err = info["noise_free_error_mm"]
+        if self._diverged(err):
+            info["step_norm"] = 0.0  # back to the best weights; this batch's estimate is stale
+            info["reset"] = True
+            return info
+        info["step_norm"] = self._apply(e, progress, err)
+        info["reset"] = False
+        if err is not None:
+            self.last_error_mm = err.detach().clone()
         return info
 
     def estimate(self, progress: float = 0.0) -> tuple[Eligibility, dict]:
@@ -614,6 +649,7 @@ class NodePerturbation:
             if c.step.error_reference_mm is not None:  # error-scaled step
                 ratio = float(error_mm.mean()) / c.step.error_reference_mm
                 lr *= min(max(ratio, c.step.min_factor), 1.0)
+            lr *= self.backoff_scale
             for group in self.optimizer.param_groups:
                 group["lr"] = lr * group["lr_factor"]
             self.optimizer.step()
@@ -625,6 +661,33 @@ class NodePerturbation:
                 for p, b, d in zip(self.params, before, deltas, strict=True):
                     p.copy_(b + scale * d)
             return norm * scale
+
+    def _diverged(self, error_mm: torch.Tensor | None) -> bool:
+        """Divergence guard (``AdamStep.divergence_ratio``): track the best weights, reset to them.
+
+        Returns True when the weights were reset (the update is then skipped).
+        """
+        s = self.config.step
+        if not isinstance(s, AdamStep) or s.divergence_ratio is None:
+            return False
+        err = float(error_mm.mean())
+        if self.best is None or err < self.best["error"]:
+            self.best = {
+                "error": err,
+                "error_mm": error_mm.detach().clone(),
+                "params": [p.detach().clone() for p in self.params],
+            }
+        elif err > s.divergence_ratio * self.best["error"]:
+            with torch.no_grad():
+                for p, b in zip(self.params, self.best["params"], strict=True):
+                    p.copy_(b)
+            self.optimizer.state.clear()  # fresh moments and bias correction
+            self.backoff_scale *= s.backoff
+            self.last_error_mm = self.best["error_mm"].clone()
+            self.resets += 1
+            return True
+        self.backoff_scale = min(1.0, self.backoff_scale / s.backoff ** (1.0 / s.recovery_updates))
+        return False
 
     # ------------------------------------------------------------------ checkpoint state
     def state_dict(self) -> dict:
@@ -638,6 +701,15 @@ class NodePerturbation:
             if self.optimizer is None
             else copy.deepcopy(self.optimizer.state_dict()),
             "generator": self.generator.get_state(),
+            "backoff_scale": self.backoff_scale,
+            "resets": self.resets,
+            "best": None
+            if self.best is None
+            else {
+                "error": self.best["error"],
+                "error_mm": self.best["error_mm"].clone(),
+                "params": [p.clone() for p in self.best["params"]],
+            },
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -659,6 +731,20 @@ class NodePerturbation:
             if self.optimizer is not None:
                 self.optimizer.load_state_dict(state["optimizer"])
             self.generator.set_state(state["generator"])
+            self.backoff_scale = float(state.get("backoff_scale", 1.0))
+            self.resets = int(state.get("resets", 0))
+            best = state.get("best")
+            self.best = (
+                None
+                if best is None
+                else {
+                    "error": float(best["error"]),
+                    "error_mm": best["error_mm"].to(self.device).clone(),
+                    "params": [
+                        b.to(p).clone() for p, b in zip(self.params, best["params"], strict=True)
+                    ],
+                }
+            )
         except (KeyError, TypeError, RuntimeError, AttributeError) as exc:
             raise ValueError(f"node-perturbation state does not fit this learner: {exc}") from exc
 
