@@ -807,7 +807,7 @@ def reproduce(
     else:
         stored.write_text(json.dumps(sd, indent=1))
     if workers is None:
-        workers = 1 if device.type != "cpu" else max(1, min(2, os.cpu_count() or 1))
+        workers = 1 if device.type != "cpu" else min(2, _cpu_count())
     _check_int("workers", workers, 1)
     run = _Run(out, settings, log, progress, device)
     torch.set_num_threads(1)  # as in the workers: the same numbers however many there are
