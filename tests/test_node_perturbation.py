@@ -269,22 +269,22 @@ def test_divergence_guard_returns_to_the_best_weights(task64, arm64):
     first = learner.step(0.0)
     assert first["reset"] is False and learner.best is not None
     best = [t.clone() for t in learner.best["params"]]
-    assert learner.best["error"] == pytest.approx(float(first["noise_free_error_mm"].mean()))
+    assert torch.equal(learner.best["error_mm"], first["noise_free_error_mm"])
     assert not torch.equal(prep.b_p, best[2])  # the first update moved the weights
     # pretend the best weights were far better than the current ones (an untrained small network
     # barely moves the hand, so a real divergence is hard to provoke here)
-    true_best = learner.best["error"]
-    learner.best["error"] = 1e-3 * true_best
+    true_best = learner.best["error_mm"].clone()
+    learner.best["error_mm"] = 1e-3 * true_best
     out = learner.step(0.1)
-    assert float(out["noise_free_error_mm"].mean()) > 2.5 * learner.best["error"]
+    assert float(out["noise_free_error_mm"].mean()) > 2.5 * float(learner.best["error_mm"].mean())
     assert out["reset"] is True and out["step_norm"] == 0.0 and learner.resets == 1
     for p, b in zip((prep.J_p, prep.B_p, prep.b_p), best, strict=True):
         assert torch.equal(p, b)
     assert learner.backoff_scale == 0.5 and not learner.optimizer.state
     assert torch.equal(learner.last_error_mm, learner.best["error_mm"])
-    learner.best["error"] = true_best
+    learner.best["error_mm"] = true_best
     again = learner.step(0.2)  # at the best weights: no reset, the multiplier recovers
-    assert float(again["noise_free_error_mm"].mean()) == pytest.approx(true_best)
+    assert float(again["noise_free_error_mm"].mean()) == pytest.approx(float(true_best.mean()))
     assert again["reset"] is False
     assert learner.backoff_scale == pytest.approx(0.5 * 2 ** (1 / 50))
 
@@ -292,10 +292,10 @@ def test_divergence_guard_returns_to_the_best_weights(task64, arm64):
 def test_divergence_guard_state_round_trip(task64, arm64):
     prep_a, a = _guarded(task64, arm64)
     a.step(0.0)
-    true_best = a.best["error"]
-    a.best["error"] *= 1e-3  # as above: force a reset
+    true_best = a.best["error_mm"].clone()
+    a.best["error_mm"] = 1e-3 * true_best  # as above: force a reset
     assert a.step(0.1)["reset"]
-    a.best["error"] = true_best
+    a.best["error_mm"] = true_best
     state, weights = a.state_dict(), {k: v.clone() for k, v in prep_a.state_dict().items()}
     a.step(0.2)
     prep_b, b = _guarded(task64, arm64)

@@ -201,7 +201,7 @@ def fault_tolerance(
         deviation_max[key] = per_set.max(dim=1).values.tolist()
         rho, p_value = scipy.stats.spearmanr(np.arange(n_sets), mean.cpu().numpy())
         spearman[key] = {"rho": float(rho), "p_value": float(p_value)}
-        predicted[key] = (factor * r**2 * eig_mean).tolist()  # eq. (38): e = slope^2 dx^T Q dx
+        predicted[key] = (factor * r**2 * eig_mean).tolist()  # eq. (38): e = factor dx^T Q dx
     overall = [float(np.mean(deviation[f"{r:g}"])) for r in values]
     order = np.argsort(values)
     out = {

@@ -35,6 +35,7 @@ float64 CPU torch tensors.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -178,8 +179,6 @@ def trajectory_gramian(exec_net, x0, steps: int, dt_s: float) -> torch.Tensor:
     Returns:
         (N, N) float64 symmetric positive semi-definite ``Q_traj``, s.
     """
-    import copy
-
     x0 = torch.as_tensor(x0)
     if x0.ndim != 2 or x0.shape[0] < 1:
         raise ValueError(f"x0 must have shape (k, N) with k >= 1, got {tuple(x0.shape)}")

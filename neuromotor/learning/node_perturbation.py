@@ -459,7 +459,7 @@ class NodePerturbation:
         self.last_error_mm: torch.Tensor | None = None  # noise-free errors, previous update
         self.optimizer = None
         self.backoff_scale = 1.0  # AdamStep.divergence_ratio: step multiplier
-        self.best: dict | None = None  # best weights so far and their noise-free errors
+        self.best: dict | None = None  # best weights so far and their noise-free errors (mm)
         self.resets = 0
         if isinstance(config.step, AdamStep):
             s = config.step
@@ -671,13 +671,13 @@ class NodePerturbation:
         if not isinstance(s, AdamStep) or s.divergence_ratio is None:
             return False
         err = float(error_mm.mean())
-        if self.best is None or err < self.best["error"]:
+        best = None if self.best is None else float(self.best["error_mm"].mean())
+        if best is None or err < best:
             self.best = {
-                "error": err,
                 "error_mm": error_mm.detach().clone(),
                 "params": [p.detach().clone() for p in self.params],
             }
-        elif err > s.divergence_ratio * self.best["error"]:
+        elif err > s.divergence_ratio * best:
             with torch.no_grad():
                 for p, b in zip(self.params, self.best["params"], strict=True):
                     p.copy_(b)
@@ -706,7 +706,6 @@ class NodePerturbation:
             "best": None
             if self.best is None
             else {
-                "error": self.best["error"],
                 "error_mm": self.best["error_mm"].clone(),
                 "params": [p.clone() for p in self.best["params"]],
             },
@@ -738,7 +737,6 @@ class NodePerturbation:
                 None
                 if best is None
                 else {
-                    "error": float(best["error"]),
                     "error_mm": best["error_mm"].to(self.device).clone(),
                     "params": [
                         b.to(p).clone() for p, b in zip(self.params, best["params"], strict=True)
