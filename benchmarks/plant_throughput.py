@@ -13,7 +13,8 @@ is timed and compared with a batch-1 episode of the arm.
 Usage::
 
     python benchmarks/plant_throughput.py [--batches 1 64 1024] [--tendons rigid compliant]
-        [--modes sim bptt] [--steps 270] [--dtype float32|float64] [--compile [--chunk-steps K]]
+        [--modes sim bptt] [--steps 270] [--dtype float32|float64]
+        [--compile [--chunk-steps K] [--cpp-wrapper]]
         [--repeats 3] [--budget 3] [--threads N] [--no-motornet] [--no-opensim]
         [--opensim-accuracy 1e-5] [--opensim-repeats 1] [--json PATH]
 
@@ -88,11 +89,14 @@ def arm_has_compile() -> bool:
     return getattr(Arm, "compile", None) not in (None, torch.nn.Module.compile)
 
 
-def make_arm(tendon: str, dtype: torch.dtype, compile: bool, chunk_steps: int) -> Arm:
-    """The arm to time; ``compile`` switches on ``Arm.compile(chunk_steps)``."""
+def make_arm(
+    tendon: str, dtype: torch.dtype, compile: bool, chunk_steps: int, cpp_wrapper: bool = False
+) -> Arm:
+    """The arm to time; ``compile`` switches on ``Arm.compile(chunk_steps)``, ``cpp_wrapper``
+    asks Inductor for a C++ (instead of Python) wrapper around the compiled kernels."""
     arm = Arm(tendon=TENDONS[tendon]()).to(dtype)
     if compile:
-        arm.compile(chunk_steps=chunk_steps)
+        arm.compile(chunk_steps=chunk_steps, cpp_wrapper=cpp_wrapper)
     return arm
 
 
@@ -214,6 +218,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--dtype", choices=list(DTYPES), default="float32")
     p.add_argument("--compile", action="store_true", help="use Arm.compile() where offered")
     p.add_argument("--chunk-steps", type=int, default=1, help="steps per compiled call")
+    p.add_argument(
+        "--cpp-wrapper",
+        action="store_true",
+        help="with --compile: Inductor's C++ wrapper (less per-call overhead, longer compile)",
+    )
     p.add_argument("--repeats", type=int, default=3, help="timed rollouts, best kept")
     p.add_argument(
         "--budget", type=float, default=3.0, help="seconds of timed rollouts per configuration"
@@ -248,7 +257,10 @@ def main(argv: list[str] | None = None) -> int:
     # the warm-up must cover a compiled chunk, so that compilation is not timed
     warmup = max(20, args.chunk_steps) if compile else 20
     threads = torch.get_num_threads()
+    if args.cpp_wrapper and not compile:
+        raise SystemExit("--cpp-wrapper needs --compile")
     path = f"compiled, chunk_steps={args.chunk_steps}" if compile else "eager"
+    path += ", C++ wrapper" if compile and args.cpp_wrapper else ""
     print(f"torch {torch.__version__}, {threads} thread(s), {args.dtype}, {path}")
     print(
         f"machine: {platform.platform()}; processor: {platform.processor() or platform.machine()}"
@@ -266,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(head)
     for tendon in args.tendons:
-        arm = make_arm(tendon, dtype, compile, args.chunk_steps)
+        arm = make_arm(tendon, dtype, compile, args.chunk_steps, args.cpp_wrapper)
         for mode in args.modes:
             for batch in args.batches:
                 if compile:  # fresh compile caches: each configuration compiles in its warm-up

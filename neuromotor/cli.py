@@ -268,9 +268,26 @@ def _add_generalize(sub) -> None:
         "--basis", default="all", help="learned targets spanning the space: all, A,C,E,G or B,D,F,H"
     )
     p.add_argument("--sigma0", type=_float, default=None)
+    p.add_argument(
+        "--search-margin",
+        type=_margin,
+        default=0.25,
+        metavar="M",
+        help="search inside the learned coordinates' box widened by M of its range per axis "
+        "(default 0.25); 'none' for the whole plane",
+    )
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True, metavar="DIR")
     p.set_defaults(func=_run_generalize)
+
+
+def _margin(text: str) -> float | None:
+    if text.strip().lower() == "none":
+        return None
+    value = _float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a number >= 0 or 'none', got {text!r}")
+    return value
 
 
 def _run_generalize(args) -> None:
@@ -287,6 +304,7 @@ def _run_generalize(args) -> None:
         basis=args.basis,
         seed=args.seed,
         sigma0=args.sigma0,
+        search_margin=args.search_margin,
     )
     print(
         f"wrote {args.out}/results.json: mean error {result['mean_error_mm']:.3f} mm "

@@ -162,6 +162,8 @@ def test_learned_states_are_the_noise_free_preparation(checkpoint):
         (TARGETS_CSV, {"iterations": 0}, "iterations must be"),
         (TARGETS_CSV, {"popsize": 1}, "popsize must be"),
         (TARGETS_CSV, {"sigma0": -1.0}, "sigma0 must be"),
+        (TARGETS_CSV, {"search_margin": -0.1}, "search_margin must be"),
+        (TARGETS_CSV, {"search_margin": float("nan")}, "search_margin must be"),
     ],
 )
 def test_bad_inputs_raise_clear_errors(checkpoint, tmp_path, csv, kwargs, match):
@@ -180,3 +182,46 @@ def test_mean_initialization_starts_every_target_at_the_learned_mean(checkpoint,
     )
     for t in out["targets"]:
         assert t["mu0"] == pytest.approx([0.0, 0.0], abs=1e-9)  # PCA coordinates are centred
+
+
+def test_the_search_stays_in_the_widened_box_of_the_learned_coordinates(checkpoint, tmp_path):
+    targets = tmp_path / "t.csv"
+    targets.write_text(TARGETS_CSV)
+    out = generalize(
+        checkpoint, targets, tmp_path / "out", iterations=3, init="mean", sigma0=3.0,
+        search_margin=0.1, figures=False,
+    )  # fmt: skip
+    W = np.array(out["latent"]["learned_coordinates"])
+    lo, hi = W.min(axis=0), W.max(axis=0)
+    lower, upper = (np.array(c) for c in out["search_box"])
+    np.testing.assert_allclose(lower, lo - 0.1 * (hi - lo), rtol=1e-12)
+    np.testing.assert_allclose(upper, hi + 0.1 * (hi - lo), rtol=1e-12)
+    for t in out["targets"]:
+        assert (np.array(t["w_star"]) >= lower).all() and (np.array(t["w_star"]) <= upper).all()
+    free = generalize(
+        checkpoint, targets, tmp_path / "free", iterations=1, search_margin=None, figures=False
+    )
+    assert free["search_box"] is None and free["search_margin"] is None
+
+
+@pytest.mark.parametrize("value", ["-0.5", "abc"])
+def test_cli_rejects_a_bad_search_margin(checkpoint, targets_file, tmp_path, capsys, value):
+    from neuromotor.cli import main
+
+    rc = main(
+        ["generalize", "--checkpoint", str(checkpoint), "--targets-file", str(targets_file),
+         "--search-margin", value, "--out", str(tmp_path / "out")]
+    )  # fmt: skip
+    assert rc == 2
+    assert "--search-margin" in capsys.readouterr().err
+
+
+def test_cli_search_margin_none_searches_the_whole_plane(checkpoint, targets_file, tmp_path):
+    from neuromotor.cli import main
+
+    out = tmp_path / "out"
+    main(
+        ["generalize", "--checkpoint", str(checkpoint), "--targets-file", str(targets_file),
+         "--iterations", "1", "--search-margin", "none", "--out", str(out)]
+    )  # fmt: skip
+    assert json.loads((out / "results.json").read_text())["search_box"] is None

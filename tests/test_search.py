@@ -314,3 +314,38 @@ def test_bad_run_input_raises(mu0, scale, message):
 def test_bad_losses_raise(loss, message):
     with pytest.raises(ValueError, match=message):
         CMAESSearch(iterations=2).run(loss, torch.zeros(2, 2, dtype=torch.float64))
+
+
+def test_bounds_keep_every_candidate_in_the_box_and_find_a_minimum_on_its_edge():
+    # the unconstrained minimum (3, 0) lies outside the box; the box's best point is (1, 0)
+    lower = torch.tensor([-1.0, -1.0], dtype=torch.float64)
+    upper = torch.tensor([1.0, 1.0], dtype=torch.float64)
+    centres = torch.tensor([[3.0, 0.0], [0.2, -0.3]], dtype=torch.float64)
+    search = CMAESSearch(popsize=10, iterations=60, sigma0=0.5, seed=0)
+    result = search.run(
+        _shifted_quadratic(centres), torch.zeros(2, 2, dtype=torch.float64), bounds=(lower, upper)
+    )
+    assert (result.candidates >= lower).all() and (result.candidates <= upper).all()
+    torch.testing.assert_close(
+        result.w_best[0], torch.tensor([1.0, 0.0], dtype=torch.float64), atol=1e-3, rtol=0
+    )
+    torch.testing.assert_close(result.w_best[1], centres[1], atol=1e-4, rtol=0)  # inside: found
+    free = search.run(_shifted_quadratic(centres), torch.zeros(2, 2, dtype=torch.float64))
+    assert (free.candidates[..., 0] > 1.0).any()  # without the box the search leaves it
+
+
+@pytest.mark.parametrize(
+    "bounds, message",
+    [
+        ((torch.zeros(2),), "pair"),
+        ((torch.zeros(3), torch.ones(3)), "length rho=2"),
+        ((torch.zeros(2), torch.tensor([1.0, float("inf")])), "finite"),
+        ((torch.ones(2), torch.zeros(2)), "lower < upper"),
+        ((torch.ones(2), 2 * torch.ones(2)), "mu0 of target 0.*outside the bounds"),
+    ],
+)
+def test_bad_bounds_raise(bounds, message):
+    with pytest.raises(ValueError, match=message):
+        CMAESSearch(iterations=2).run(
+            lambda W, idx: (W**2).sum(dim=1), torch.zeros(2, 2, dtype=torch.float64), bounds=bounds
+        )

@@ -39,7 +39,7 @@ from .search import (
     random_initialization,
 )
 
-__all__ = ["BASES", "INITS", "parse_basis", "learned_states", "generalize", "RESULTS"]
+__all__ = ["BASES", "INITS", "parse_basis", "learned_states", "search_box", "generalize", "RESULTS"]
 
 RESULTS = "results.json"
 BASES = {"all": "ABCDEFGH", "A,C,E,G": "ACEG", "B,D,F,H": "BDFH"}
@@ -113,6 +113,19 @@ def _search_scale(latent: LatentSpace) -> torch.Tensor:
     return std.clamp_min(floor)
 
 
+def search_box(latent: LatentSpace, margin: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """The box the search stays in: the learned coordinates' range widened by ``margin``.
+
+    Per axis, ``[lo - margin * span, hi + margin * span]`` with ``lo``, ``hi`` the smallest and
+    largest learned coordinate and ``span = hi - lo`` (floored as the search scale is, for
+    rho = n).
+    """
+    W = latent.W.to(torch.float64)
+    lo, hi = W.min(dim=0).values, W.max(dim=0).values
+    span = (hi - lo).clamp_min(_SCALE_FLOOR * float((hi - lo).max()))
+    return lo - margin * span, hi + margin * span
+
+
 def generalize(
     checkpoint_dir: str | Path,
     targets_file: str | Path,
@@ -124,6 +137,7 @@ def generalize(
     basis: str = "all",
     seed: int = 0,
     sigma0: float | None = None,
+    search_margin: float | None = 0.25,
     *,
     figures: bool = True,
     compile_plant: bool = False,
@@ -149,6 +163,10 @@ def generalize(
             generator is neither used nor changed.
         sigma0: initial CMA-ES step size relative to the learned coordinates' spread per axis
             (None: `CMAESSearch`'s default, 0.3).
+        search_margin: the search stays in the box of the learned coordinates widened by this
+            fraction of their range per axis (`search_box`); None searches the whole plane.
+            Not in the paper: far from the learned states the loss has basins of 15-35 mm
+            that trapped a few searches started at the mean (docs/experiments/generalization.md).
         figures: write the figures.
         compile_plant: ``Arm.compile()`` the plant for the search rollouts (one compilation
             for the batch size ``m * popsize``, tens of seconds, then faster rollouts).
@@ -162,7 +180,8 @@ def generalize(
         ``std_error_mm`` (population std), ``median_error_mm``, ``max_error_mm``,
         ``mean_best_loss_per_iteration``, ``wall_time_s`` (the search: all iterations with their
         rollouts), ``total_time_s`` (the whole call), ``rollouts``, ``loss_calls``,
-        ``rollouts_per_call``, ``seed`` and the settings, and ``latent``: the basis, the
+        ``rollouts_per_call``, ``seed`` and the settings (``search_box``: the box's lower and
+        upper corners, or None), and ``latent``: the basis, the
         ``explained_variance_ratio`` per axis and its ``explained_variance`` sum, the
         ``reconstruction_error`` of each learned state (``||s - decode(encode(s))||``, potential
         units) with its ``relative_reconstruction_error`` (over ``||s - s_bar||``), and
@@ -179,6 +198,14 @@ def generalize(
     _check_int("popsize", popsize, 2)
     _check_int("latent_dim", latent_dim, 1)
     _check_int("seed", seed, 0)
+    if search_margin is not None and not (
+        isinstance(search_margin, (int, float))
+        and math.isfinite(search_margin)
+        and search_margin >= 0
+    ):
+        raise ValueError(
+            f"search_margin must be a finite number >= 0 or None, got {search_margin!r}"
+        )
     if init not in INITS:
         raise ValueError(f"init must be one of {INITS}, got {init!r}")
     search = CMAESSearch(
@@ -227,7 +254,8 @@ def generalize(
         return loss.to(device="cpu", dtype=torch.float64)
 
     t0 = time.perf_counter()
-    result = search.run(loss_fn, mu0, scale=_search_scale(latent))
+    box = None if search_margin is None else search_box(latent, float(search_margin))
+    result = search.run(loss_fn, mu0, scale=_search_scale(latent), bounds=box)
     search_time = time.perf_counter() - t0
 
     with torch.no_grad():
@@ -265,6 +293,8 @@ def generalize(
         "latent_dim": latent_dim,
         "init": init,
         "sigma0": search.sigma0,
+        "search_margin": search_margin,
+        "search_box": None if box is None else [box[0].tolist(), box[1].tolist()],
         "dtype": str(dtype).removeprefix("torch."),
         "training_seed": config.seed,
         "n_targets": m,

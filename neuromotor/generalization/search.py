@@ -320,6 +320,7 @@ class CMAESSearch:
         loss_fn: LossFn,
         mu0: torch.Tensor,
         scale: float | torch.Tensor | None = None,
+        bounds: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> SearchResult:
         """Search the latent coordinates of m targets.
 
@@ -335,17 +336,22 @@ class CMAESSearch:
                 None means 1. ``LatentSpace.coordinate_std`` is the natural choice for
                 rho < n; with rho = n its last entry is ~0 (no learned variance), so pass a
                 float instead.
+            bounds: optional ``(lower, upper)``, each (rho,): a box every candidate stays in
+                (pycma's ``bounds`` option, whose default boundary handling maps candidates
+                into the box smoothly); every ``mu0`` must lie inside it. None: unbounded.
 
         Returns:
             The `SearchResult`.
 
         Raises:
-            ValueError: on an empty or malformed ``mu0``, a bad ``scale``, or a loss of the
-                wrong shape or with non-finite values.
+            ValueError: on an empty or malformed ``mu0``, a bad ``scale`` or ``bounds``, a
+                ``mu0`` outside ``bounds``, or a loss of the wrong shape or with non-finite
+                values.
         """
         mu0 = _check_points(mu0, "mu0").detach().to(device="cpu", dtype=torch.float64)
         m, rho = mu0.shape
         stds = _check_scale(scale, rho)
+        box = None if bounds is None else _check_bounds(bounds, mu0)
         lam = self.popsize
         seeds = np.random.SeedSequence(self.seed).spawn(m)
         options_base = {
@@ -356,6 +362,8 @@ class CMAESSearch:
             "verb_log": 0,
             "CMA_stds": stds.tolist(),
         }
+        if box is not None:
+            options_base["bounds"] = [box[0].tolist(), box[1].tolist()]
         with _numpy_global_state_kept():
             strategies = [
                 cma.CMAEvolutionStrategy(
@@ -432,6 +440,34 @@ def _check_scale(scale, rho: int) -> torch.Tensor:
     if not (torch.isfinite(stds).all() and (stds > 0).all()):
         raise ValueError(f"scale must be finite and > 0 on every axis, got {stds.tolist()}")
     return stds
+
+
+def _check_bounds(bounds, mu0: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    rho = mu0.shape[1]
+    if not isinstance(bounds, (tuple, list)) or len(bounds) != 2:
+        raise ValueError(f"bounds must be a pair (lower, upper), got {type(bounds).__name__}")
+    lower, upper = (
+        torch.as_tensor(b, dtype=torch.float64).detach().cpu().reshape(-1) for b in bounds
+    )
+    if lower.numel() != rho or upper.numel() != rho:
+        raise ValueError(
+            f"bounds must be two vectors of length rho={rho}, got {lower.numel()} and "
+            f"{upper.numel()}"
+        )
+    if not (torch.isfinite(lower).all() and torch.isfinite(upper).all()):
+        raise ValueError(f"bounds must be finite, got {lower.tolist()} and {upper.tolist()}")
+    if not (lower < upper).all():
+        raise ValueError(
+            f"bounds need lower < upper per axis, got {lower.tolist()}, {upper.tolist()}"
+        )
+    outside = ((mu0 < lower) | (mu0 > upper)).any(dim=1).nonzero().flatten()
+    if outside.numel():
+        j = int(outside[0])
+        raise ValueError(
+            f"mu0 of target {j}, {mu0[j].tolist()}, lies outside the bounds "
+            f"[{lower.tolist()}, {upper.tolist()}] ({outside.numel()} target(s) outside)"
+        )
+    return lower, upper
 
 
 def _check_losses(f, m: int, lam: int, iteration: int) -> torch.Tensor:

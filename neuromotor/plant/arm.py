@@ -174,7 +174,7 @@ class Arm(nn.Module):
         return tuple(self.muscles.names)
 
     # ------------------------------------------------------------------ compilation
-    def compile(self, chunk_steps: int = 1, **compile_options) -> Arm:
+    def compile(self, chunk_steps: int = 1, cpp_wrapper: bool = False, **compile_options) -> Arm:
         """Use a ``torch.compile``'d step for ``rollout(..., record=False)``.
 
         The step (or ``chunk_steps`` consecutive steps, unrolled) is compiled by TorchInductor
@@ -186,7 +186,12 @@ class Arm(nn.Module):
         Args:
             chunk_steps: steps per compiled call (>= 1); more amortizes the call overhead at
                 small batch, at the price of a longer compilation.
-            compile_options: passed to ``torch.compile`` (e.g. ``mode="max-autotune"``).
+            cpp_wrapper: have Inductor wrap its kernels in compiled C++ instead of Python. The
+                kernels, and so the numbers, are the same; the per-call overhead falls, which
+                roughly halves the time of a batch-1 rollout (docs/performance.md), and the
+                first compilation takes longer.
+            compile_options: passed to ``torch.compile`` (e.g. ``mode="max-autotune"``); an
+                ``options`` dict is merged with ``cpp_wrapper``.
 
         Returns:
             self.
@@ -194,6 +199,8 @@ class Arm(nn.Module):
         if int(chunk_steps) != chunk_steps or chunk_steps < 1:
             raise ValueError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
         K = int(chunk_steps)
+        if cpp_wrapper:
+            compile_options["options"] = {**compile_options.get("options", {}), "cpp_wrapper": True}
 
         def chunk(q, qd, a, l_m, u):
             s = ArmState(q, qd, a, l_m)
