@@ -14,7 +14,7 @@ Usage::
 
     python benchmarks/plant_throughput.py [--batches 1 64 1024] [--tendons rigid compliant]
         [--modes sim bptt] [--steps 270] [--dtype float32|float64]
-        [--compile [--chunk-steps K] [--cpp-wrapper]]
+        [--compile [--chunk-steps K] [--cpp-wrapper] [--layout batch-first|batch-last]]
         [--repeats 3] [--budget 3] [--threads N] [--no-motornet] [--no-opensim]
         [--opensim-accuracy 1e-5] [--opensim-repeats 1] [--json PATH]
 
@@ -90,13 +90,22 @@ def arm_has_compile() -> bool:
 
 
 def make_arm(
-    tendon: str, dtype: torch.dtype, compile: bool, chunk_steps: int, cpp_wrapper: bool = False
+    tendon: str,
+    dtype: torch.dtype,
+    compile: bool,
+    chunk_steps: int,
+    cpp_wrapper: bool = False,
+    layout: str = "batch-first",
 ) -> Arm:
     """The arm to time; ``compile`` switches on ``Arm.compile(chunk_steps)``, ``cpp_wrapper``
-    asks Inductor for a C++ (instead of Python) wrapper around the compiled kernels."""
+    asks Inductor for a C++ (instead of Python) wrapper around the compiled kernels, ``layout``
+    picks the compiled step's tensor layout (batch-last: rigid tendon only; the compliant arm
+    keeps batch-first)."""
     arm = Arm(tendon=TENDONS[tendon]()).to(dtype)
     if compile:
-        arm.compile(chunk_steps=chunk_steps, cpp_wrapper=cpp_wrapper)
+        if tendon != "rigid":
+            layout = "batch-first"
+        arm.compile(chunk_steps=chunk_steps, cpp_wrapper=cpp_wrapper, layout=layout)
     return arm
 
 
@@ -223,6 +232,12 @@ def _parser() -> argparse.ArgumentParser:
         action="store_true",
         help="with --compile: Inductor's C++ wrapper (less per-call overhead, longer compile)",
     )
+    p.add_argument(
+        "--layout",
+        choices=["batch-first", "batch-last"],
+        default="batch-first",
+        help="with --compile: tensor layout of the compiled step (batch-last: rigid tendon)",
+    )
     p.add_argument("--repeats", type=int, default=3, help="timed rollouts, best kept")
     p.add_argument(
         "--budget", type=float, default=3.0, help="seconds of timed rollouts per configuration"
@@ -257,10 +272,11 @@ def main(argv: list[str] | None = None) -> int:
     # the warm-up must cover a compiled chunk, so that compilation is not timed
     warmup = max(20, args.chunk_steps) if compile else 20
     threads = torch.get_num_threads()
-    if args.cpp_wrapper and not compile:
-        raise SystemExit("--cpp-wrapper needs --compile")
+    if (args.cpp_wrapper or args.layout != "batch-first") and not compile:
+        raise SystemExit("--cpp-wrapper and --layout need --compile")
     path = f"compiled, chunk_steps={args.chunk_steps}" if compile else "eager"
     path += ", C++ wrapper" if compile and args.cpp_wrapper else ""
+    path += f", {args.layout}" if compile else ""
     print(f"torch {torch.__version__}, {threads} thread(s), {args.dtype}, {path}")
     print(
         f"machine: {platform.platform()}; processor: {platform.processor() or platform.machine()}"
@@ -278,7 +294,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(head)
     for tendon in args.tendons:
-        arm = make_arm(tendon, dtype, compile, args.chunk_steps, args.cpp_wrapper)
+        arm = make_arm(tendon, dtype, compile, args.chunk_steps, args.cpp_wrapper, args.layout)
         for mode in args.modes:
             for batch in args.batches:
                 if compile:  # fresh compile caches: each configuration compiles in its warm-up

@@ -14,13 +14,27 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from . import _batch_last
 from .geometry import MuscleGeometry
 from .integrators import Integrator, SemiImplicitEuler
 from .kinematics import HandKinematics
 from .muscle import MuscleForces, RigidTendon, ThelenMuscles
 from .skeleton import Skeleton
 
-__all__ = ["Arm", "ArmState", "Observation", "Trajectory"]
+__all__ = ["Arm", "ArmState", "Observation", "Trajectory", "LAYOUTS"]
+
+LAYOUTS = ("batch-first", "batch-last")
+"""Tensor layouts of the compiled rollout (`Arm.compile`)."""
+
+
+@dataclass(frozen=True)
+class _Compiled:
+    """A compiled rollout: ``fast`` (compiled) and ``eager`` run ``chunk_steps`` steps."""
+
+    chunk_steps: int
+    layout: str
+    fast: object
+    eager: object
 
 
 def _axpy(x, d, h):
@@ -174,7 +188,13 @@ class Arm(nn.Module):
         return tuple(self.muscles.names)
 
     # ------------------------------------------------------------------ compilation
-    def compile(self, chunk_steps: int = 1, cpp_wrapper: bool = False, **compile_options) -> Arm:
+    def compile(
+        self,
+        chunk_steps: int = 1,
+        cpp_wrapper: bool = False,
+        layout: str = "batch-first",
+        **compile_options,
+    ) -> Arm:
         """Use a ``torch.compile``'d step for ``rollout(..., record=False)``.
 
         The step (or ``chunk_steps`` consecutive steps, unrolled) is compiled by TorchInductor
@@ -190,6 +210,11 @@ class Arm(nn.Module):
                 kernels, and so the numbers, are the same; the per-call overhead falls, which
                 roughly halves the time of a batch-1 rollout (docs/performance.md), and the
                 first compilation takes longer.
+            layout: ``"batch-first"`` compiles the arm's own step; ``"batch-last"`` compiles
+                the same step computed on (features, batch) tensors (``plant/_batch_last.py``),
+                whose CPU kernels run along the batch: several times faster at large batch, equal
+                to the batch-first step to rounding. It needs the rigid tendon and the
+                semi-implicit Euler integrator.
             compile_options: passed to ``torch.compile`` (e.g. ``mode="max-autotune"``); an
                 ``options`` dict is merged with ``cpp_wrapper``.
 
@@ -198,17 +223,35 @@ class Arm(nn.Module):
         """
         if int(chunk_steps) != chunk_steps or chunk_steps < 1:
             raise ValueError(f"chunk_steps must be an integer >= 1, got {chunk_steps!r}")
+        if layout not in LAYOUTS:
+            raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
+        if layout == "batch-last" and not _batch_last.supports(self):
+            raise ValueError(
+                "layout='batch-last' needs the rigid tendon and the semi-implicit Euler "
+                f"integrator, got {type(self.tendon).__name__} and "
+                f"{type(self.integrator).__name__}"
+            )
         K = int(chunk_steps)
         if cpp_wrapper:
             compile_options["options"] = {**compile_options.get("options", {}), "cpp_wrapper": True}
 
-        def chunk(q, qd, a, l_m, u):
-            s = ArmState(q, qd, a, l_m)
-            for k in range(K):
-                s = self._step(s, u[k])[0]
-            return s.q, s.qd, s.activation, s.fiber_length
+        if layout == "batch-first":
 
-        self._compiled = (K, torch.compile(chunk, dynamic=False, **compile_options), chunk)
+            def chunk(q, qd, a, l_m, u):
+                s = ArmState(q, qd, a, l_m)
+                for k in range(K):
+                    s = self._step(s, u[k])[0]
+                return s.q, s.qd, s.activation, s.fiber_length
+
+        else:  # (2, B), (2, B), (M, B) state and (K, M, B) excitations
+
+            def chunk(q, qd, a, l_m, u):
+                for k in range(K):
+                    q, qd, a = _batch_last.step(self, q, qd, a, u[k])
+                return q, qd, a, l_m
+
+        fast = torch.compile(chunk, dynamic=False, **compile_options)
+        self._compiled = _Compiled(K, layout, fast, chunk)
         return self
 
     @contextlib.contextmanager
@@ -224,21 +267,30 @@ class Arm(nn.Module):
             self._compiled = saved
 
     def _compiled_rollout(self, state: ArmState, u: torch.Tensor) -> ArmState:
-        K, fast, eager = self._compiled
+        c = self._compiled
+        K, fast = c.chunk_steps, c.fast
         T = u.shape[0]
         s = (state.q, state.qd, state.activation, state.fiber_length)
+        last = c.layout == "batch-last"
+        if last:  # to (features, batch), and the excitations to (T, M, B)
+            s = (*(x.T.contiguous() for x in s[:3]), s[3])
+            u_run = u.transpose(1, 2).contiguous()
+        else:
+            u_run = u
         t = 0
         while t + K <= T:
             try:
-                s = fast(*s, u[t : t + K])
+                s = fast(*s, u_run[t : t + K])
             except Exception as exc:  # noqa: BLE001 - any compiler failure falls back
                 import warnings
 
                 warnings.warn(f"torch.compile failed ({exc!r}); running eagerly", stacklevel=2)
-                self._compiled = (K, eager, eager)
-                K, fast = K, eager
+                self._compiled = dataclasses.replace(c, fast=c.eager)
+                fast = c.eager
                 continue
             t += K
+        if last:
+            s = (*(x.T.contiguous() for x in s[:3]), s[3])
         state = ArmState(*s)
         for k in range(t, T):  # the remainder, eagerly
             state = self._step(state, u[k])[0]

@@ -476,3 +476,30 @@ def test_invalid_table_values(field, value):
 def test_invalid_compliant_options(kwargs):
     with pytest.raises(ValueError, match=next(iter(kwargs))):
         CompliantTendon(**kwargs)
+
+
+def test_muscle_code_is_layout_agnostic_given_its_constants():
+    # the batch-last step (plant/_batch_last.py) relies on this: with (n, 1) constants the same
+    # code runs on (n, batch) tensors and gives the (batch, n) numbers, transposed
+    from neuromotor.plant.muscle import MuscleConstants
+
+    class BatchLast(ThelenMuscles):
+        def constants(self, like):
+            return MuscleConstants(*(c.unsqueeze(-1) for c in super().constants(like)))
+
+    first, last = ThelenMuscles().to(F64), BatchLast().to(F64)
+    g = torch.Generator().manual_seed(4)
+    k = first.constants(torch.zeros(1, dtype=F64))
+    L = k.tendon_slack_length_m + k.optimal_fiber_length_m * (
+        0.7 + 0.6 * torch.rand(5, 9, generator=g, dtype=F64)
+    )
+    v = 0.3 * torch.randn(5, 9, generator=g, dtype=F64)
+    a = torch.rand(5, 9, generator=g, dtype=F64)
+    u = torch.rand(5, 9, generator=g, dtype=F64)
+    ref = RigidTendon().forces(first, a, None, L, v)
+    got = RigidTendon().forces(last, a.T, None, L.T, v.T)
+    for name in ("tendon_force_N", "fiber_length_m", "fiber_velocity_mps"):
+        torch.testing.assert_close(getattr(got, name).T, getattr(ref, name), rtol=1e-14, atol=0)
+    torch.testing.assert_close(
+        last.activation_rate(u.T, a.T).T, first.activation_rate(u, a), rtol=1e-14, atol=0
+    )
