@@ -29,7 +29,6 @@ from .skeleton import (
     _Q1_HALF_WIDTH_RAD,
     _Q2_HARMONICS,
     _smooth_ramp,
-    _smooth_step,
 )
 
 __all__ = ["supports", "step"]
@@ -100,27 +99,7 @@ def _geometry(geo, q: torch.Tensor):
     L, d1, d2 = _contract(P1, dP1, P2, dP2, C)
     dL = [d1 / basis.half_width_rad[0], d2 / basis.half_width_rad[1]]
     if geo._extras:
-        vals, ders = [], []
-        if geo._step_joints:
-            width = geo.step_width_rad.to(q.dtype)[:, None]
-            t = (q[geo._step_joints] - geo.step_start_rad.to(q.dtype)[:, None]) / width
-            tc = t.clamp(1e-3, 1.0 - 1e-3)  # flat to below 1e-400 outside: see geometry.py
-            st = torch.sigmoid(1.0 / (1.0 - tc) - 1.0 / tc)
-            inside = (t > 0.0) & (t < 1.0)
-            vals.append(torch.where(inside, st, (t >= 1.0).to(q.dtype)))
-            if geo.fit.jump_in_moment_arm:
-                ds = st * (1.0 - st) * (1.0 / (1.0 - tc) ** 2 + 1.0 / tc**2) / width
-                ders.append(torch.where(inside, ds, torch.zeros_like(ds)))
-            else:
-                ders.append(torch.zeros_like(t))
-        if geo._hinge_joints:
-            w = geo.hinge_width_rad.to(q.dtype)[:, None]
-            z = (q[geo._hinge_joints] - geo.hinge_knot_rad.to(q.dtype)[:, None]) / w
-            h = w * torch.nn.functional.softplus(z)
-            p = geo.hinge_power.to(q.dtype)[:, None]
-            vals.append(h**p)
-            ders.append(p * h ** (p - 1) * torch.sigmoid(z))
-        f, df = torch.cat(vals), torch.cat(ders)  # (E, B)
+        f, df = geo._extra_values(q, batch_last=True)  # (E, B)
         Ce = geo.extra_coef.to(q.dtype).T  # (M, E)
         joint = geo.extra_joint.to(q.dtype)  # (E, 2)
         L = L + Ce @ f
@@ -167,15 +146,7 @@ def _acceleration(sk, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor) -> t
                         acc = acc + (0.5 * sign) * term * qd[kk] * qd[j]
         Cqd.append(acc)
     rhs = [tau[i] - Cqd[i] - (g1[2] if i == 0 else g2[2]) for i in range(2)]  # eq. (6)
-    tau_p = -sk.damping_Nms_per_rad * qd
-    lim = sk.limits
-    if lim is not None:
-        w = lim.transition_rad
-        x_lo = sk.lower_rad.to(q.dtype)[:, None] - q
-        x_hi = q - sk.upper_rad.to(q.dtype)[:, None]
-        S_lo, S_hi = _smooth_step(x_lo / w), _smooth_step(x_hi / w)
-        spring = lim.stiffness_Nm_per_rad * (x_lo * S_lo - x_hi * S_hi)
-        tau_p = tau_p + spring - lim.damping_Nms_per_rad * (S_lo + S_hi) * qd
+    tau_p = sk._passive_torque(q, qd, batch_last=True)
     r1, r2 = rhs[0] + tau_p[0], rhs[1] + tau_p[1]
     det = s * d
     return torch.stack([(d * r1 - b * r2) / det, (m11 * r2 - b * r1) / det])

@@ -344,12 +344,27 @@ class MuscleGeometry(nn.Module):
             "coef_monomial", torch.tensor(monomial_coefficients(self._basis, coef))
         )
 
-    def _extra_values(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """All extra features at once: values (..., E) and derivatives along their joint."""
+    def _extra_values(
+        self, q: torch.Tensor, batch_last: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """All extra features at once: values and derivatives along their joint.
+
+        ``q`` is (..., 2) and the results (..., E); with ``batch_last`` (the compiled batch-last
+        step) ``q`` is (2, B) and the results (E, B).
+        """
+        axis = 0 if batch_last else -1
+
+        def joint(j):  # the joint angle of each feature, on the features' axis
+            return q[j] if batch_last else q[..., j]
+
+        def const(x):  # a per-feature constant, broadcast along that axis
+            x = x.to(q.dtype)
+            return x[:, None] if batch_last else x
+
         vals, ders = [], []
         if self._step_joints:
-            j, width = self._step_joints, self.step_width_rad.to(q.dtype)
-            t = (q[..., j] - self.step_start_rad.to(q.dtype)) / width
+            width = const(self.step_width_rad)
+            t = (joint(self._step_joints) - const(self.step_start_rad)) / width
             # outside (1e-3, 1 - 1e-3) the step is flat to below 1e-400: the clamp loses nothing
             tc = t.clamp(1e-3, 1.0 - 1e-3)
             st = torch.sigmoid(1.0 / (1.0 - tc) - 1.0 / tc)
@@ -361,13 +376,13 @@ class MuscleGeometry(nn.Module):
             else:  # the jump is a path discontinuity: no torque from it (as in OpenSim)
                 ders.append(torch.zeros_like(ds))
         if self._hinge_joints:
-            j, w = self._hinge_joints, self.hinge_width_rad.to(q.dtype)
-            z = (q[..., j] - self.hinge_knot_rad.to(q.dtype)) / w
+            w = const(self.hinge_width_rad)
+            z = (joint(self._hinge_joints) - const(self.hinge_knot_rad)) / w
             h = w * torch.nn.functional.softplus(z)
-            p = self.hinge_power.to(q.dtype)
+            p = const(self.hinge_power)
             vals.append(h**p)
             ders.append(p * h ** (p - 1) * torch.sigmoid(z))
-        return torch.cat(vals, -1), torch.cat(ders, -1)
+        return torch.cat(vals, axis), torch.cat(ders, axis)
 
     @property
     def muscle_names(self) -> tuple[str, ...]:

@@ -372,12 +372,19 @@ class Skeleton(nn.Module):
         """
         q = _check(q, "q")
         qd = _check(qd, "qd", q.shape[0])
+        return self._passive_torque(q, qd)
+
+    def _passive_torque(self, q, qd, batch_last: bool = False) -> torch.Tensor:
+        """`passive_torque` without the checks; ``batch_last``: q, qd and the result (2, B)."""
         tau = -self.damping_Nms_per_rad * qd
         lim = self.limits
         if lim is not None:
+            lower, upper = self.lower_rad.to(q), self.upper_rad.to(q)
+            if batch_last:
+                lower, upper = lower[:, None], upper[:, None]
             w = lim.transition_rad
-            x_lo = self.lower_rad.to(q) - q  # penetration beyond each limit, rad
-            x_hi = q - self.upper_rad.to(q)
+            x_lo = lower - q  # penetration beyond each limit, rad
+            x_hi = q - upper
             S_lo, S_hi = _smooth_step(x_lo / w), _smooth_step(x_hi / w)
             spring = lim.stiffness_Nm_per_rad * (x_lo * S_lo - x_hi * S_hi)
             tau = tau + spring - lim.damping_Nms_per_rad * (S_lo + S_hi) * qd
