@@ -122,7 +122,7 @@ def _run_simulate(args) -> None:
     write_table_csv(table, args.out)
     print(f"wrote {args.out} ({len(table['time_s'])} rows, tendon={args.tendon})")
     if args.plot:
-        from .plotting import plot_simulation
+        from .plotting.simulation import plot_simulation
 
         Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
         plot_simulation(table, arm.muscle_names, args.plot)
@@ -152,15 +152,45 @@ def _seed(text: str) -> int:
 
 def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train the preparation network on center-out reaching")
-    p.add_argument("--method", choices=["node-perturbation", "bptt"], default="node-perturbation")
-    p.add_argument("--network", choices=["two-rnn", "one-rnn"], default="two-rnn")
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--method", choices=["node-perturbation", "bptt"], default=None)
+    p.add_argument("--network", choices=["two-rnn", "one-rnn"], default=None)
+    p.add_argument("--seed", type=_seed, default=None, help="seed (default 0)")
     p.add_argument("--episodes", type=_positive_int, default=None, help="episode budget")
+    p.add_argument(
+        "--config", metavar="JSON", help="a TrainingConfig as JSON (e.g. from --show-config)"
+    )
+    _add_set(p, "learner.lr=1e-3, task.radius_m=0.1, episodes=20000")
+    p.add_argument(
+        "--start-posture",
+        nargs=2,
+        type=_float,
+        metavar=("SH_DEG", "EL_DEG"),
+        help="start posture S: shoulder_elv and elbow_flexion, deg (default 50 90)",
+    )
+    p.add_argument(
+        "--targets-file",
+        metavar="CSV",
+        help="train on these targets instead of the circle (x_m,y_m or angle_deg,radius_m)",
+    )
+    p.add_argument(
+        "--show-config", action="store_true", help="print the resolved configuration and exit"
+    )
     p.add_argument("--out", metavar="DIR", help="run directory (checkpoint, metrics, figures)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_threads(p)
     p.set_defaults(func=_run_train)
+
+
+def _add_set(p, example: str) -> None:
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help=f"override one setting by its dotted key (repeatable; e.g. {example}); values are "
+        "JSON where they parse",
+    )
 
 
 def _add_threads(p) -> None:
@@ -179,24 +209,91 @@ def _set_threads(n: int) -> None:
     torch.set_num_threads(n)
 
 
+def _training_config(args):
+    """The ``TrainingConfig`` a ``train`` command asks for (checked, nothing run)."""
+    import json
+    from pathlib import Path
+
+    from .config import override
+    from .training import TrainingConfig
+
+    if args.config:
+        path = Path(args.config)
+        if not path.is_file():
+            raise CLIError(f"--config {args.config!r}: no such file")
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise CLIError(f"--config {args.config!r} is not valid JSON: {exc}") from None
+        config = TrainingConfig.from_dict(data)
+        for flag in ("method", "network"):
+            given = getattr(args, flag)
+            if given is not None and given != getattr(config, flag):
+                raise CLIError(
+                    f"--{flag} {given} contradicts --config's {flag} {getattr(config, flag)!r}; "
+                    "give one of them"
+                )
+    else:
+        config = TrainingConfig.make(args.method or "node-perturbation", args.network or "two-rnn")
+    changes: dict = {}
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if args.episodes is not None:
+        changes["episodes"] = args.episodes
+    if args.start_posture is not None:
+        from .units import DEG
+
+        changes["task.start_posture_rad"] = [v * DEG for v in args.start_posture]
+    config = override(config, changes)
+    config = override(config, args.set)
+    # the task is checked against the plant's kinematics now, before any work starts
+    from .plant.kinematics import HandKinematics
+
+    kinematics = HandKinematics()
+    if args.targets_file:
+        import torch
+
+        task = config.task.bind(kinematics)
+        targets = task.read_targets_csv(args.targets_file, dtype=torch.float64)
+        config = override(config, {"task.targets_m": targets.tolist()})
+    config.task.bind(kinematics)
+    return config
+
+
 def _run_train(args) -> None:
     import json
 
-    from .training import TrainingConfig, TrainingInterrupted, load_config, train
+    from .training import TrainingInterrupted, load_config, train
 
     if args.resume:
         if args.out and args.out != args.resume:
             raise CLIError("--resume DIR continues DIR; do not also give a different --out")
+        given = (
+            [
+                f"--{k.replace('_', '-')}"
+                for k in ("method", "network", "seed", "episodes", "config", "start_posture")
+                if getattr(args, k) is not None
+            ]
+            + (["--set"] if args.set else [])
+            + (["--targets-file"] if args.targets_file else [])
+        )
+        if given:
+            raise CLIError(
+                f"--resume DIR continues DIR with its stored configuration; drop {', '.join(given)}"
+            )
         config = load_config(args.resume)
         out, resume = args.resume, True
     else:
+        config = _training_config(args)
+        if args.show_config:
+            print(json.dumps(config.to_dict(), indent=1))
+            return
         if not args.out:
             raise CLIError("--out DIR is required (or --resume DIR)")
-        changes = {"seed": args.seed}
-        if args.episodes is not None:
-            changes["episodes"] = args.episodes
-        config = TrainingConfig.make(args.method, args.network, **changes)
         out, resume = args.out, False
+    if args.show_config:
+        print(json.dumps(config.to_dict(), indent=1))
+        return
     _set_threads(args.threads)
     print(
         f"neuromotor train: method={config.method} network={config.network} seed={config.seed} "
@@ -221,7 +318,7 @@ def _add_evaluate(sub) -> None:
 
 
 def _run_evaluate(args) -> None:
-    from .evaluation import evaluate
+    from .analysis.evaluation import evaluate
 
     result = evaluate(args.checkpoint, args.targets_file, args.out, figure=args.plot)
     n = len(result["final_error_mm"])
@@ -242,7 +339,7 @@ def _add_exec_floor(sub) -> None:
 
 
 def _run_exec_floor(args) -> None:
-    from .floor import run_exec_floor
+    from .analysis.floor import run_exec_floor
 
     result = run_exec_floor(
         args.seed, args.out, init_name=args.init, iterations=args.iterations, starts=args.starts
@@ -346,6 +443,7 @@ def _add_reproduce(sub) -> None:
     )
     p.add_argument("--quick", action="store_true", help="reduced run (one seed, small budgets)")
     p.add_argument("--device", default="cpu", help="torch device of the runs (cpu, cuda)")
+    _add_set(p, "generalization.iterations=20, seeds=[0,1], learning.episodes=100000")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_run_reproduce)
 
@@ -353,7 +451,8 @@ def _add_reproduce(sub) -> None:
 def _run_reproduce(args) -> None:
     import torch
 
-    from .reproduce import reproduce
+    from .config import override
+    from .reproduce import ReproduceSettings, reproduce
     from .training import TrainingInterrupted
 
     try:
@@ -364,8 +463,10 @@ def _run_reproduce(args) -> None:
         ) from None
     if device.type == "cuda" and not torch.cuda.is_available():
         raise CLIError("--device cuda: no CUDA device is available to this torch build")
+    settings = ReproduceSettings.quick() if args.quick else ReproduceSettings()
+    settings = override(settings, args.set)
     try:
-        reproduce(args.out, quick=args.quick, device=device, progress=not args.no_progress)
+        reproduce(args.out, settings, device=device, progress=not args.no_progress)
     except TrainingInterrupted as exc:
         print(f"interrupted: {exc}; continue with the same command")
         raise SystemExit(130) from None

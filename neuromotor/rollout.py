@@ -21,7 +21,7 @@ from .networks import EXECUTION_STEPS
 from .plant.arm import Arm, ArmState, Trajectory
 from .task import CenterOutTask
 
-__all__ = ["prepare", "execute", "simulate", "Reacher", "Reach"]
+__all__ = ["prepare", "execute", "simulate", "Reacher", "Reach", "Outcome"]
 
 
 def prepare(
@@ -69,6 +69,23 @@ class Reach:
     x_e: torch.Tensor
     z: torch.Tensor
     trajectory: Trajectory
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """How a batch of reaches is scored: the task's loss and the final hand.
+
+    Attributes:
+        loss: (batch,) the task's loss, m^2 (eq. 32 for the paper's task).
+        error_mm: (batch,) final distance to the targets, mm.
+        hand_pos: (batch, 2) final hand position, m.
+        hand_vel: (batch, 2) final hand velocity, m/s.
+    """
+
+    loss: torch.Tensor
+    error_mm: torch.Tensor
+    hand_pos: torch.Tensor
+    hand_vel: torch.Tensor
 
 
 class Reacher(nn.Module):
@@ -143,17 +160,25 @@ class Reacher(nn.Module):
         """Final hand position (batch, 2), m, and velocity (batch, 2), m/s, from x_e0 (batch, N)."""
         return self.arm.hand(self.final_state(x_e0))
 
-    def loss_from_initial_states(self, x_e0: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
-        """Loss eq. (32), (batch,) m^2, of reaches from x_e0 (batch, N) to targets (batch, 2) m."""
+    def outcome(self, x_e0: torch.Tensor, targets: torch.Tensor) -> Outcome:
+        """Reaches from x_e0 (batch, N) to targets (batch, 2) m, scored by the task (one rollout).
+
+        Every learner and search scores reaches through this method, so a task's loss is the
+        same for node perturbation, BPTT, the floor and the generalization search.
+        """
         self._check_batch(x_e0, targets)
         p, v = self.final_hand(x_e0)
-        return self.task.loss(p, v, targets)
+        loss = self.task.loss(p, v, targets)  # eq. (32)
+        return Outcome(loss, self.task.final_error_mm(p, targets), p, v)
+
+    def loss_from_initial_states(self, x_e0: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
+        """The task's loss (batch,) m^2 of reaches from x_e0 (batch, N) to targets (batch, 2) m."""
+        return self.outcome(x_e0, targets).loss
 
     def score(self, x_e0: torch.Tensor, targets: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """Loss eq. (32) (batch,) m^2 and final error (batch,) mm from one rollout."""
-        self._check_batch(x_e0, targets)
-        p, v = self.final_hand(x_e0)
-        return self.task.loss(p, v, targets), self.task.final_error_mm(p, targets)
+        """The task's loss (batch,) m^2 and final error (batch,) mm from one rollout."""
+        o = self.outcome(x_e0, targets)
+        return o.loss, o.error_mm
 
     def final_error_mm(self, x_e0: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
         """Final distance to the targets (batch,), mm, of reaches from x_e0 (batch, N)."""

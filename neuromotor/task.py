@@ -28,6 +28,13 @@ tau_act = 10 ms to follow the excitations, so the arm starts to sag before the m
 the learned initial states have to account for that (it is part of the plant, not a transient
 that is hidden).
 
+Configuration: a ``CenterOutTask`` is also the task's configuration (``TrainingConfig.task``,
+JSON, ``--set task.KEY=VALUE``). Made without kinematics it is an unbound specification whose
+fields are checked but whose geometry (p_S, the targets, the workspace) is not available;
+``task.bind(arm.kinematics)`` returns the bound task, which checks the start posture and every
+target against the joint ranges. ``targets_m`` replaces the circle by an explicit list of targets
+(``n_targets`` then counts them).
+
 Reachable workspace: a target is reachable when the inverse kinematics of the fitted hand
 kinematics (``HandKinematics.solve``) finds joint angles inside the joint ranges shrunk by
 ``joint_margin_rad`` (5 deg) on each side; the ranges are the plant's (shoulder_elv 0-120 deg,
@@ -41,11 +48,12 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import torch
 
+from .config import register
 from .plant.kinematics import HandKinematics
 from .units import DEG, MM
 
@@ -57,17 +65,22 @@ TARGET_NAMES = "ABCDEFGH"
 _IK_TOLERANCE_M = 1e-6
 
 
+@register
 @dataclass(frozen=True)
 class CenterOutTask:
     """The center-out reaching task around the start posture S.
 
     Attributes:
         kinematics: the plant's ``HandKinematics`` (``arm.kinematics``): ``position(q)`` and
-            ``position_and_jacobian(q)``; not part of the configuration (``to_dict``).
+            ``position_and_jacobian(q)``; not part of the configuration (``to_dict``). None
+            makes an unbound specification (see ``bind``).
         start_posture_rad: S as (shoulder_elv, elbow_flexion), rad (50 deg, 90 deg).
-        radius_m: radius of the target circle, m (0.14).
-        n_targets: number of targets on the circle (8: A-H).
+        radius_m: radius of the target circle, m (0.14); also the scale of the preparation
+            input ``u`` (see ``input``), with explicit targets too.
+        n_targets: number of targets on the circle (8: A-H); with ``targets_m``, their number.
         first_angle_rad: direction of target A from p_S, rad, counter-clockwise from +x.
+        targets_m: explicit targets ((x, y), ...) in the task frame, m, instead of the circle
+            (None: the circle).
         gamma1: weight of the squared position error in eq. (32), dimensionless (1).
         gamma2_s2: weight of the squared final speed in eq. (32), s^2 (0.005).
         baseline_activation: activation of every muscle while resting at S (0.01 = a_min).
@@ -75,22 +88,29 @@ class CenterOutTask:
             ranges of the kinematics (``q_min``, ``q_max``), rad (5 deg).
     """
 
-    kinematics: HandKinematics = field(repr=False, compare=False)
+    kinematics: HandKinematics | None = field(
+        default=None, repr=False, compare=False, metadata={"config": False}
+    )
     start_posture_rad: tuple[float, float] = (50.0 * DEG, 90.0 * DEG)
     radius_m: float = 0.14
     n_targets: int = 8
     first_angle_rad: float = 0.0
+    targets_m: tuple[tuple[float, float], ...] | None = None
     gamma1: float = 1.0
     gamma2_s2: float = 0.005
     baseline_activation: float = 0.01
     joint_margin_rad: float = 5.0 * DEG
 
     def __post_init__(self) -> None:
-        if not isinstance(self.kinematics, HandKinematics):
+        if self.kinematics is not None and not isinstance(self.kinematics, HandKinematics):
             raise ValueError(
                 f"kinematics must be the plant's HandKinematics (arm.kinematics), got "
                 f"{type(self.kinematics).__name__}"
             )
+        if self.targets_m is not None:
+            t = _explicit_targets(self.targets_m)
+            object.__setattr__(self, "targets_m", t)
+            object.__setattr__(self, "n_targets", len(t))
         if not (0.0 <= self.joint_margin_rad < math.inf):
             raise ValueError(f"joint_margin_rad must be >= 0, got {self.joint_margin_rad!r}")
         v = tuple(float(x) for x in self.start_posture_rad)
@@ -111,6 +131,8 @@ class CenterOutTask:
                 f"baseline_activation must be in [0.01, 1] (a_min = 0.01), "
                 f"got {self.baseline_activation!r}"
             )
+        if self.kinematics is None:
+            return  # an unbound specification: the geometry is checked by ``bind``
         lo, hi = self.allowed_range_rad
         if not all(a < b for a, b in zip(lo, hi, strict=True)):
             raise ValueError(
@@ -123,16 +145,34 @@ class CenterOutTask:
             )
         # The targets, and every point of the circle (checked every 5 deg), must be reachable.
         self.check_reachable(self.targets(dtype=torch.float64))
-        angles = torch.arange(72, dtype=torch.float64) * (5.0 * DEG)
-        self.check_reachable(self.circle(angles), what="circle point (every 5 deg from +x)")
+        if self.targets_m is None:
+            angles = torch.arange(72, dtype=torch.float64) * (5.0 * DEG)
+            self.check_reachable(self.circle(angles), what="circle point (every 5 deg from +x)")
+
+    def bind(self, kinematics: HandKinematics) -> CenterOutTask:
+        """The same task bound to the plant's kinematics (checks posture and targets)."""
+        return replace(self, kinematics=kinematics)
+
+    @property
+    def bound(self) -> bool:
+        """Whether the task has its kinematics (an unbound one is only a specification)."""
+        return self.kinematics is not None
+
+    def _kin(self) -> HandKinematics:
+        if self.kinematics is None:
+            raise ValueError(
+                "this CenterOutTask is an unbound specification (no kinematics): use "
+                "task.bind(arm.kinematics)"
+            )
+        return self.kinematics
 
     # ------------------------------------------------------------------ geometry
     @property
     def allowed_range_rad(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """Joint ranges shrunk by the margin: ((lower), (upper)) in rad."""
         m = self.joint_margin_rad
-        lo = self.kinematics.q_min.tolist()
-        hi = self.kinematics.q_max.tolist()
+        lo = self._kin().q_min.tolist()
+        hi = self._kin().q_max.tolist()
         return (lo[0] + m, lo[1] + m), (hi[0] - m, hi[1] - m)
 
     def start_posture(self, dtype=None, device=None) -> torch.Tensor:
@@ -141,9 +181,10 @@ class CenterOutTask:
 
     def start_hand(self, dtype=None, device=None) -> torch.Tensor:
         """p_S: (2,) hand position at S in the task frame, m (computed in float64)."""
-        q = self.start_posture(dtype=torch.float64, device=self.kinematics.coef.device)
+        kin = self._kin()
+        q = self.start_posture(dtype=torch.float64, device=kin.coef.device)
         with torch.no_grad():
-            p = self.kinematics.position(q.unsqueeze(0))[0]
+            p = kin.position(q.unsqueeze(0))[0]
         return p.to(dtype=dtype or torch.get_default_dtype(), device=device)
 
     def circle(self, angles_rad: torch.Tensor, radius_m: float | None = None) -> torch.Tensor:
@@ -153,7 +194,10 @@ class CenterOutTask:
         return p_S + r * torch.stack([torch.cos(angles_rad), torch.sin(angles_rad)], -1)
 
     def targets(self, dtype=None, device=None) -> torch.Tensor:
-        """The targets A-H: (n_targets, 2) positions in the task frame, m."""
+        """The targets A-H: (n_targets, 2) positions in the task frame, m (``targets_m`` if set)."""
+        if self.targets_m is not None:
+            t = torch.tensor(self.targets_m, dtype=torch.float64)
+            return t.to(dtype=dtype or torch.get_default_dtype(), device=device)
         k = torch.arange(self.n_targets, dtype=torch.float64)
         t = self.circle(self.first_angle_rad + 2 * math.pi * k / self.n_targets)
         return t.to(dtype=dtype or torch.get_default_dtype(), device=device)
@@ -174,7 +218,7 @@ class CenterOutTask:
         Returns:
             q: (K, 2) joint angles, rad (float64); residual: (K,) distance left, m.
         """
-        q, residual = self.kinematics.solve(_check_targets(targets).detach().to(torch.float64))
+        q, residual = self._kin().solve(_check_targets(targets).detach().to(torch.float64))
         return q, residual
 
     def check_reachable(self, targets: torch.Tensor, what: str = "target") -> None:
@@ -290,8 +334,26 @@ class CenterOutTask:
         for f in fields(self):
             if f.name != "kinematics":
                 v = getattr(self, f.name)
-                out[f.name] = list(v) if isinstance(v, tuple) else v
+                out[f.name] = _listify(v)
         return out
+
+
+def _listify(v):
+    return [_listify(x) for x in v] if isinstance(v, tuple | list) else v
+
+
+def _explicit_targets(targets_m) -> tuple[tuple[float, float], ...]:
+    try:
+        t = tuple((float(x), float(y)) for x, y in targets_m)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"targets_m must be a list of (x, y) positions in m, got {targets_m!r}"
+        ) from None
+    if not t:
+        raise ValueError("targets_m must hold at least one target (or be None for the circle)")
+    if not all(math.isfinite(v) for p in t for v in p):
+        raise ValueError(f"targets_m must be finite, got {targets_m!r}")
+    return t
 
 
 def _check_targets(targets) -> torch.Tensor:

@@ -35,6 +35,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from .config import decode, encode, register
 from .learning.bptt import BPTT, BPTTConfig
 from .learning.node_perturbation import (
     AdamStep,
@@ -58,6 +59,7 @@ __all__ = [
     "train",
     "load_checkpoint",
     "load_config",
+    "load_trained",
     "noise_free_evaluation",
 ]
 
@@ -65,19 +67,17 @@ CHECKPOINT = "checkpoint.pt"
 METRICS = "metrics.json"
 _FORMAT = "neuromotor-train-1"
 NETWORKS = ("two-rnn", "one-rnn")
-_CONFIG_TYPES = {
-    c.__name__: c
-    for c in (
-        NodePerturbationConfig,
-        BPTTConfig,
-        AdamStep,
-        PlainStep,
-        NoiseFreeBaseline,
-        RunningBaseline,
-        ExecutionInit,
-        PreparationInit,
-    )
-}
+for _cls in (
+    NodePerturbationConfig,
+    BPTTConfig,
+    AdamStep,
+    PlainStep,
+    NoiseFreeBaseline,
+    RunningBaseline,
+    ExecutionInit,
+    PreparationInit,
+):
+    register(_cls)
 
 
 def _int(name: str, v, minimum: int) -> int:
@@ -86,6 +86,7 @@ def _int(name: str, v, minimum: int) -> int:
     return v
 
 
+@register
 @dataclass(frozen=True)
 class TrainingConfig:
     """Everything a training run depends on (serialized to JSON in the checkpoint and metrics).
@@ -116,6 +117,9 @@ class TrainingConfig:
         compile_plant: ``Arm.compile()`` the plant step for the unrecorded rollouts (training
             and evaluation): compiling takes ~30 s per batch size, then a rollout of 264
             episodes runs ~3x faster on a 2-core CPU (falls back to eager mode on failure).
+        task: the task (an unbound ``CenterOutTask``: start posture, targets, loss weights),
+            bound to the plant's kinematics by ``build``; every command that loads the run
+            rebuilds the same task from it.
     """
 
     learner: NodePerturbationConfig | BPTTConfig = field(
@@ -133,6 +137,7 @@ class TrainingConfig:
     compliant_tendon: bool = False
     floor_iterations: int = 5
     compile_plant: bool = True
+    task: CenterOutTask = field(default_factory=CenterOutTask)
 
     def __post_init__(self) -> None:
         if not isinstance(self.learner, NodePerturbationConfig | BPTTConfig):
@@ -156,6 +161,10 @@ class TrainingConfig:
         for name in ("noise_in_drive", "compliant_tendon", "compile_plant"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        if not isinstance(self.task, CenterOutTask):
+            raise ValueError(f"task must be a CenterOutTask, got {self.task!r}")
+        if self.task.bound:  # the config holds the specification, not the plant's kinematics
+            object.__setattr__(self, "task", dataclasses.replace(self.task, kinematics=None))
 
     @property
     def method(self) -> str:
@@ -177,51 +186,18 @@ class TrainingConfig:
 
     def to_dict(self) -> dict:
         """JSON-ready dict; nested option objects carry their class name under ``"type"``."""
-        return _encode(self)
+        return encode(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> TrainingConfig:
-        """Inverse of ``to_dict``; raises ValueError for unknown types or fields."""
+        """Inverse of ``to_dict``; raises ValueError for unknown types or fields.
+
+        Fields missing from ``d`` take their defaults (a checkpoint written before the task was
+        part of the configuration loads with the default task).
+        """
         if not isinstance(d, dict):
             raise ValueError(f"a training config must be a dict, got {type(d).__name__}")
-        d = dict(d)
-        if d.pop("type", cls.__name__) != cls.__name__:
-            raise ValueError("not a TrainingConfig")
-        return _decode_fields(cls, d)
-
-
-def _encode(obj):
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        out = {"type": type(obj).__name__}
-        for f in dataclasses.fields(obj):
-            out[f.name] = _encode(getattr(obj, f.name))
-        return out
-    if isinstance(obj, tuple | list):
-        return [_encode(v) for v in obj]
-    return obj
-
-
-def _decode(v):
-    if isinstance(v, dict) and "type" in v:
-        d = dict(v)
-        name = d.pop("type")
-        if name not in _CONFIG_TYPES:
-            raise ValueError(f"unknown option type {name!r}; allowed are {sorted(_CONFIG_TYPES)}")
-        return _decode_fields(_CONFIG_TYPES[name], d)
-    return v
-
-
-def _decode_fields(cls, d: dict):
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = set(d) - names
-    if unknown:
-        raise ValueError(
-            f"unknown {cls.__name__} fields {sorted(unknown)}; allowed {sorted(names)}"
-        )
-    try:
-        return cls(**{k: _decode(v) for k, v in d.items()})
-    except TypeError as exc:
-        raise ValueError(f"bad {cls.__name__} fields: {exc}") from exc
+        return decode(cls, d)
 
 
 class TrainingInterrupted(Exception):
@@ -270,7 +246,7 @@ def build(config: TrainingConfig, device: str | torch.device | None = None) -> S
     arm = Arm(tendon=CompliantTendon() if config.compliant_tendon else RigidTendon()).to(device)
     if config.compile_plant:
         arm.compile()
-    task = CenterOutTask(arm.kinematics)
+    task = config.task.bind(arm.kinematics)
     exec_net = ExecutionRNN(config.exec_init, generator=config.seed)
     prep = PreparationRNN(
         config.prep_init,
@@ -299,9 +275,8 @@ def noise_free_evaluation(s: Setup, targets: torch.Tensor | None = None) -> dict
     targets = s.targets if targets is None else targets.to(s.net.J_p)
     with torch.no_grad(), s.arm.eager():  # a few rollouts: not worth a compilation
         x0 = s.net.final_state(s.task.input(targets))
-        p, v = s.reacher.final_hand(x0)
-        loss = s.task.loss(p, v, targets)
-    err = s.task.final_error_mm(p, targets)
+        o = s.reacher.outcome(x0, targets)
+        loss, err, v = o.loss, o.error_mm, o.hand_vel
     return {
         "loss": loss.tolist(),
         "final_error_mm": err.tolist(),
@@ -338,6 +313,27 @@ def load_checkpoint(out_dir: str | Path) -> tuple[TrainingConfig, dict]:
         if key not in ckpt:
             raise ValueError(f"checkpoint {str(path)!r} lacks {key!r}")
     return TrainingConfig.from_dict(ckpt["config"]), ckpt
+
+
+def load_trained(checkpoint_dir: str | Path, device: str | torch.device | None = None):
+    """The ``(config, training.Setup, raw checkpoint)`` of a run, its learned weights loaded.
+
+    Args:
+        checkpoint_dir: a training run directory (holds ``checkpoint.pt``).
+        device: where the rebuilt plant and networks live (None: CPU).
+
+    Raises:
+        ValueError: missing, corrupt or mismatched checkpoint.
+    """
+    config, ckpt = load_checkpoint(checkpoint_dir)
+    setup = build(dataclasses.replace(config, compile_plant=False), device)  # no compiling
+    try:
+        setup.net.load_state_dict(ckpt["network"], strict=True)
+    except (RuntimeError, KeyError, TypeError) as exc:
+        raise ValueError(
+            f"weights in {str(Path(checkpoint_dir) / CHECKPOINT)!r} do not fit the network: {exc}"
+        ) from exc
+    return config, setup, ckpt
 
 
 def load_config(out_dir: str | Path) -> TrainingConfig:
@@ -525,7 +521,7 @@ def train(
     metrics = _metrics(config, s, loop)
     (out_dir / METRICS).write_text(json.dumps(metrics, indent=1))
     if figures:
-        from .figures_learning import write_training_figures
+        from .plotting.learning import write_training_figures
 
         write_training_figures(s, loop, out_dir)
     return metrics
@@ -599,7 +595,7 @@ def _floor(config: TrainingConfig, s: Setup) -> dict:
     """``exec_floor_mm`` (per target) and its mean, from the learned states (see the config)."""
     if config.floor_iterations == 0:
         return {"exec_floor_mm": None, "exec_floor_mean_mm": None}
-    from .floor import LevenbergMarquardt, optimize_initial_states
+    from .analysis.floor import LevenbergMarquardt, optimize_initial_states
 
     t0 = time.perf_counter()
     with torch.no_grad():

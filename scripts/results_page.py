@@ -43,9 +43,10 @@ def main(run_dir: str) -> None:
         "## Figures",
         "",
     ]
-    for name in summary["figures"]:
-        title = name.removesuffix(".png").replace("_", " ")
-        lines += [f"### {title}", "", f"![{title}](figures/results/{name})", ""]
+    captions = summary.get("figure_captions", {})
+    for name in summary["figures"]:  # in the paper's order (reproduce sorts them)
+        caption = captions.get(name, name.removesuffix(".png").replace("_", " "))
+        lines += [f"![{caption}](figures/results/{name})", "", f"*{caption}*", ""]
     (ROOT / "docs" / "results.md").write_text("\n".join(lines))
     print(f"wrote docs/results.md with {len(summary['figures'])} figures")
 

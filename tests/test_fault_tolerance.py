@@ -15,8 +15,7 @@ from neuromotor.analysis.gramian import (
     observability_gramian,
     trajectory_gramian,
 )
-from neuromotor.evaluation import load_trained
-from neuromotor.training import TrainingConfig, train
+from neuromotor.training import TrainingConfig, load_trained, train
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import math
 import pytest
 import torch
 
-from neuromotor.floor import (
+from neuromotor.analysis.floor import (
     Adam,
     LevenbergMarquardt,
     exec_floor,

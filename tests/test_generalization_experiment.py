@@ -138,7 +138,7 @@ def test_random_initialization_is_seeded_and_inside_the_learned_box(
 
 
 def test_learned_states_are_the_noise_free_preparation(checkpoint):
-    from neuromotor.evaluation import load_trained
+    from neuromotor.training import load_trained
 
     _, setup, _ = load_trained(checkpoint)
     targets, states = learned_states(setup, (0, 2))

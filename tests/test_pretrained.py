@@ -6,9 +6,8 @@ import json
 
 import pytest
 
-from neuromotor.evaluation import load_trained
 from neuromotor.pretrained import run_dir, slim_checkpoint
-from neuromotor.training import METRICS, load_checkpoint, noise_free_evaluation, train
+from neuromotor.training import METRICS, load_checkpoint, load_trained, noise_free_evaluation, train
 
 
 def test_shipped_run_reproduces_its_recorded_errors():

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 
@@ -10,23 +9,27 @@ import pytest
 
 from neuromotor import reproduce as rp
 from neuromotor.cli import main
+from neuromotor.config import override
+from neuromotor.experiments._context import curve_at, uniform_in_circle
 
-TINY = dataclasses.replace(
+TINY = override(
     rp.ReproduceSettings.quick(),
-    episodes=520,  # one update of the default rule (8 x 64 + 8 episodes)
-    eval_every=520,
-    compare_episodes=520,
-    bptt_episodes=16,
-    untrained_targets=4,
-    new_targets=3,
-    iterations=2,
-    long_iterations=3,
-    popsize=4,
-    targets_per_circle=2,
-    circle_radii_m=(0.1, 0.06),
-    fault_norms=(1.0, 4.0),
-    fault_targets=1,
-    floor_iterations=1,
+    {
+        "learning.episodes": 520,  # one update of the default rule (8 x 64 + 8 episodes)
+        "learning.eval_every": 520,
+        "compare.episodes": 520,
+        "bptt.episodes": 16,
+        "untrained_targets.n_targets": 4,
+        "generalization.new_targets": 3,
+        "generalization.iterations": 2,
+        "generalization.long_iterations": 3,
+        "generalization.popsize": 4,
+        "generalization.targets_per_circle": 2,
+        "generalization.circle_radii_m": (0.1, 0.06),
+        "fault_tolerance.norms": (1.0, 4.0),
+        "fault_tolerance.targets": 1,
+        "floor.iterations": 1,
+    },
 )
 
 
@@ -36,34 +39,43 @@ TINY = dataclasses.replace(
         ({"seeds": ()}, "seeds"),
         ({"seeds": (0, 0)}, "seeds"),
         ({"seeds": (-1,)}, "seed"),
-        ({"episodes": 0}, "episodes"),
-        ({"popsize": 1}, "popsize"),
-        ({"circle_radii_m": (0.15,)}, "radii"),
-        ({"fault_norms": (0.0,)}, "fault_norms"),
-        ({"stop_at_error_mm": -1.0}, "stop_at_error_mm"),
-        ({"floor_iterations": 0}, "floor_iterations"),
-        ({"fault_targets": 3}, "fault_targets"),
+        ({"learning.episodes": 0}, "learning.episodes: episodes"),
+        ({"generalization.popsize": 1}, "popsize"),
+        ({"generalization.circle_radii_m": (0.15,)}, "radii"),
+        ({"fault_tolerance.norms": (0.0,)}, "norms"),
+        ({"learning.stop_at_error_mm": -1.0}, "stop_at_error_mm"),
+        ({"floor.iterations": 0}, "iterations"),
+        ({"fault_tolerance.targets": 3}, "targets"),
+        ({"generalization.iterationz": 3}, "unknown key 'generalization.iterationz'"),
     ],
 )
 def test_bad_settings_raise(change, match):
     with pytest.raises(ValueError, match=match):
-        dataclasses.replace(rp.ReproduceSettings(), **change)
+        override(rp.ReproduceSettings(), change)
+
+
+def test_settings_round_trip_through_json():
+    from neuromotor.config import decode
+
+    s = override(rp.ReproduceSettings(), ["generalization.iterations=20", "seeds=[3,4]"])
+    assert decode(rp.ReproduceSettings, json.loads(json.dumps(s.to_dict()))) == s
+    assert s.generalization.iterations == 20 and s.seeds == (3, 4)
 
 
 def test_new_targets_are_uniform_inside_the_circle():
-    pts = rp._uniform_in_circle(4000, 0.14, seed=1)
+    pts = uniform_in_circle(4000, 0.14, seed=1)
     r = [p[1] for p in pts]
     assert max(r) <= 0.14
     # uniform in area: the fraction inside radius 0.07 is 1/4
     inner = sum(ri <= 0.07 for ri in r) / len(r)
     assert inner == pytest.approx(0.25, abs=0.03)
-    assert rp._uniform_in_circle(5, 0.14, seed=1) == rp._uniform_in_circle(5, 0.14, seed=1)
+    assert uniform_in_circle(5, 0.14, seed=1) == uniform_in_circle(5, 0.14, seed=1)
 
 
 def test_curve_interpolates_in_log_space():
     curve = [[0, 1e-2], [100, 1e-4]]
-    assert rp._curve_at(curve, 50) == pytest.approx(1e-3)
-    assert rp._curve_at(curve, 100) == pytest.approx(1e-4)
+    assert curve_at(curve, 50) == pytest.approx(1e-3)
+    assert curve_at(curve, 100) == pytest.approx(1e-4)
 
 
 @pytest.fixture(scope="module")
@@ -98,8 +110,8 @@ def test_tiny_run_writes_summary_and_figures(tiny_run):
         assert (out / "figures" / name).stat().st_size > 1000
     r = summary["results"]
     assert r["learning"]["episodes"] == [520]
-    assert len(r["fig6"]["angles_deg"]) == 4
-    assert all(abs(a / 45 - round(a / 45)) > 1e-6 for a in r["fig6"]["angles_deg"])
+    assert len(r["untrained_targets"]["angles_deg"]) == 4
+    assert all(abs(a / 45 - round(a / 45)) > 1e-6 for a in r["untrained_targets"]["angles_deg"])
     assert set(r["floor"]) == {"table2-seed0", "default-seed0"}
     for row in summary["rows"]:
         assert row["meets"] in (True, False, None)
@@ -118,7 +130,7 @@ def test_rerun_skips_finished_steps(tiny_run):
 def test_other_settings_in_the_same_directory_are_refused(tiny_run):
     out, _ = tiny_run
     with pytest.raises(ValueError, match="other settings"):
-        rp.reproduce(out, dataclasses.replace(TINY, episodes=1040), log=lambda _: None)
+        rp.reproduce(out, override(TINY, {"learning.episodes": 1040}), log=lambda _: None)
 
 
 def test_cli_rejects_unknown_device(tmp_path, capsys):

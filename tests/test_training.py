@@ -14,7 +14,7 @@ import signal
 import pytest
 import torch
 
-from neuromotor.evaluation import evaluate
+from neuromotor.analysis.evaluation import evaluate
 from neuromotor.learning import (
     AdamStep,
     BPTTConfig,
@@ -89,8 +89,8 @@ def test_make_rejects_unknown_method():
 @pytest.mark.parametrize(
     "mutate, match",
     [
-        (lambda d: d["learner"].update(type="Evolution"), "unknown option type"),
-        (lambda d: d.update(colour="blue"), "unknown TrainingConfig fields"),
+        (lambda d: d["learner"].update(type="Evolution"), "learner: expected a type among"),
+        (lambda d: d.update(colour="blue"), "unknown TrainingConfig field"),
         (lambda d: d["learner"].update(sigma=-1.0), "sigma"),
     ],
 )

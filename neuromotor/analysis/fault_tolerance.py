@@ -40,8 +40,8 @@ import numpy as np
 import scipy.stats
 import torch
 
-from ..evaluation import load_trained
 from ..networks import EXECUTION_STEPS
+from ..training import load_trained
 from ..units import MM
 from .gramian import (
     eigen_direction_sets,
@@ -232,7 +232,7 @@ def fault_tolerance(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if figures:
-        from ..figures_generalization import plot_fault_tolerance
+        from ..plotting.analysis import plot_fault_tolerance
 
         plot_fault_tolerance(
             deviation,

@@ -1,7 +1,7 @@
 """The generalization experiment of Sec. IV-B: new targets reached by a search of the latent space.
 
 ``generalize(checkpoint_dir, targets_file, out_dir, ...)`` loads a trained run
-(``evaluation.load_trained``), takes the noise-free learned initial states ``x_p(t1)`` of the
+(``training.load_trained``), takes the noise-free learned initial states ``x_p(t1)`` of the
 basis targets (all eight, or A, C, E, G, or B, D, F, H), builds the rho-dimensional PCA latent
 space of them (eqs. 18-20, `LatentSpace`), initializes one CMA-ES mean per new target
 (inverse-distance weights over the two nearest and two farthest basis targets, eqs. 22-23, or at
@@ -28,8 +28,7 @@ from pathlib import Path
 
 import torch
 
-from ..evaluation import load_trained
-from ..training import Setup
+from ..training import Setup, load_trained
 from .latent import LatentSpace
 from .search import (
     CMAESSearch,
@@ -85,7 +84,7 @@ def learned_states(setup: Setup, indices=None) -> tuple[torch.Tensor, torch.Tens
     """Noise-free learned initial states ``x_p(t1)`` of some of the learned targets.
 
     Args:
-        setup: a trained run (``evaluation.load_trained``).
+        setup: a trained run (``training.load_trained``).
         indices: indices into ``setup.targets`` (None: all).
 
     Returns:
@@ -260,10 +259,10 @@ def generalize(
 
     with torch.no_grad():
         x_best = latent_net.decode(result.w_best.to(dtype)).to(dev)
-        p, v = reacher.final_hand(x_best)
         goal = targets_net.to(dev)
-        final_loss = task.loss(p, v, goal).to(device="cpu", dtype=torch.float64)
-        final_err = task.final_error_mm(p, goal).to(device="cpu", dtype=torch.float64)
+        o = reacher.outcome(x_best, goal)
+        final_loss = o.loss.to(device="cpu", dtype=torch.float64)
+        final_err = o.error_mm.to(device="cpu", dtype=torch.float64)
         learned_err = reacher.final_error_mm(states.to(dev), basis_targets.to(dev)).cpu()
         recon = latent_net.decode(latent_net.encode(states))
         recon_err_mm = reacher.final_error_mm(recon.to(dev), basis_targets.to(dev)).cpu()
@@ -333,8 +332,8 @@ def generalize(
 
 
 def _write_figures(setup, latent_net, result, targets, out, out_dir):
-    from ..figures_generalization import plot_latent_coordinates, plot_loss_per_iteration
-    from ..figures_learning import plot_reaches
+    from ..plotting.generalization import plot_latent_coordinates, plot_loss_per_iteration
+    from ..plotting.learning import plot_reaches
 
     dtype = latent_net.V.dtype
     with torch.no_grad():

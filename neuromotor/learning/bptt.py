@@ -94,8 +94,8 @@ class BPTT:
         n = self.targets.shape[0]
         targets = self.targets.repeat(c.repeats, 1)
         x_e0 = self.net.final_state(self.reacher.task.input(targets))
-        p, v = self.reacher.final_hand(x_e0)
-        loss = self.reacher.task.loss(p, v, targets)  # eq. (32)
+        outcome = self.reacher.outcome(x_e0, targets)
+        loss = outcome.loss  # eq. (32)
         if not torch.isfinite(loss).all():
             raise FloatingPointError("non-finite loss in a BPTT rollout")
         self.optimizer.zero_grad(set_to_none=True)
@@ -111,7 +111,7 @@ class BPTT:
             sq = [((w - b).double() ** 2).sum() for w, b in zip(self.params, before, strict=True)]
             step_norm = float(torch.sqrt(sum(sq)))
         per_target = loss.detach().view(c.repeats, n).mean(0)
-        error_mm = self.reacher.task.final_error_mm(p.detach(), targets).view(c.repeats, n)
+        error_mm = outcome.error_mm.detach().view(c.repeats, n)
         return {
             "episodes": len(targets),
             "loss": float(loss.detach().mean()),

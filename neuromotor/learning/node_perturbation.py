@@ -412,9 +412,8 @@ def perturbed_rollout(
     with torch.no_grad():
         u = reacher.task.input(targets)
         x_p = prep_net(u, noise)
-        p, v = reacher.final_hand(x_p[-1])
-        loss = reacher.task.loss(p, v, targets)
-        error_mm = reacher.task.final_error_mm(p, targets)
+        outcome = reacher.outcome(x_p[-1], targets)
+        loss, error_mm = outcome.loss, outcome.error_mm
     return loss, x_p, u, error_mm
 
 

@@ -2,7 +2,7 @@
 
 ``run_dir()`` is a training run directory (``checkpoint.pt`` with the learned preparation weights
 and the run's configuration, and its ``metrics.json``) usable wherever a ``--checkpoint DIR`` is:
-``evaluation.load_trained``, ``generalization.generalize``, ``analysis.fault_tolerance`` and the
+``training.load_trained``, ``generalization.generalize``, ``analysis.fault_tolerance`` and the
 ``neuromotor evaluate / generalize / fault-tolerance`` commands. The execution network is not
 stored: it is rebuilt from the run's seed, exactly as ``neuromotor train`` built it.
 

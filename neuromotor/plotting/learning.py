@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .plotting import plt, save
+from . import plt, save
 
 __all__ = [
     "plot_learning",

@@ -8,36 +8,14 @@ around the start), runs noise-free reaches and writes the final errors.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
 import torch
 
-from .training import CHECKPOINT, build, load_checkpoint, noise_free_evaluation
+from ..training import load_trained, noise_free_evaluation
 
-__all__ = ["evaluate", "load_trained"]
-
-
-def load_trained(checkpoint_dir: str | Path, device: str | torch.device | None = None):
-    """The ``(config, training.Setup, raw checkpoint)`` of a run, its learned weights loaded.
-
-    Args:
-        checkpoint_dir: a training run directory (holds ``checkpoint.pt``).
-        device: where the rebuilt plant and networks live (None: CPU).
-
-    Raises:
-        ValueError: missing, corrupt or mismatched checkpoint.
-    """
-    config, ckpt = load_checkpoint(checkpoint_dir)
-    setup = build(dataclasses.replace(config, compile_plant=False), device)  # no compiling
-    try:
-        setup.net.load_state_dict(ckpt["network"], strict=True)
-    except (RuntimeError, KeyError, TypeError) as exc:
-        raise ValueError(
-            f"weights in {str(Path(checkpoint_dir) / CHECKPOINT)!r} do not fit the network: {exc}"
-        ) from exc
-    return config, setup, ckpt
+__all__ = ["evaluate"]
 
 
 def evaluate(
@@ -82,7 +60,7 @@ def evaluate(
     out_json.parent.mkdir(parents=True, exist_ok=True)
     out_json.write_text(json.dumps(result, indent=1))
     if figure is not None:
-        from .figures_learning import plot_reaches, recorded_reaches
+        from ..plotting.learning import plot_reaches, recorded_reaches
 
         _, reach = recorded_reaches(setup, targets)
         plot_reaches(

@@ -1,7 +1,7 @@
-"""Figures of generalization and fault tolerance: latent coordinates of new targets (Fig. 9),
-loss per CMA-ES iteration (Figs. 10, 11) and final hand deviation per eigenvector set (Fig. 12).
+"""Figures of generalization: latent coordinates of new targets (Fig. 9) and loss per CMA-ES
+iteration (Figs. 10, 11).
 
-The final reaches (Fig. 8) use ``figures_learning.plot_reaches``. Every ``plot_*`` function
+The final reaches (Fig. 8) use ``plotting.learning.plot_reaches``. Every ``plot_*`` function
 takes plain arrays and writes a PNG (matplotlib's Agg backend).
 """
 
@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .plotting import plt, save
+from . import plt, save
 
-__all__ = ["plot_latent_coordinates", "plot_loss_per_iteration", "plot_fault_tolerance"]
+__all__ = ["plot_latent_coordinates", "plot_loss_per_iteration"]
 
 _CM = 100.0  # m -> cm
 
@@ -76,39 +76,5 @@ def plot_loss_per_iteration(
         ax.semilogy(it, mean, color=color, lw=2, marker="o", ms=3, label=f"{label} ({len(arr)})")
     ax.set(xlabel="CMA-ES iteration", ylabel=y_label, title=title)
     ax.legend()
-    fig.tight_layout()
-    save(fig, str(path))
-
-
-def plot_fault_tolerance(
-    deviation_mm: Mapping[str, Sequence[float]],
-    path: str | Path,
-    title: str = "",
-) -> None:
-    """Fig. 12: mean final hand deviation against the eigenvector-set index, one line per norm.
-
-    Args:
-        deviation_mm: noise norm (label) -> (n_sets,) mean deviations, mm; set 1 holds the
-            eigenvectors of the largest Gramian eigenvalues.
-    """
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for c, (label, dev) in enumerate(deviation_mm.items()):
-        dev = np.asarray(dev, dtype=float)
-        sets = np.arange(1, len(dev) + 1)
-        ax.plot(
-            sets,
-            dev,
-            color=plt.cm.viridis(c / max(1, len(deviation_mm) - 1)),
-            marker="o",
-            ms=3,
-            label=f"noise norm {label}",
-        )
-    ax.set(
-        xlabel="eigenvector set (1 = largest Gramian eigenvalues)",
-        ylabel="mean final hand deviation (mm)",
-        title=title,
-    )
-    ax.set_yscale("log")
-    ax.legend(fontsize=8)
     fig.tight_layout()
     save(fig, str(path))

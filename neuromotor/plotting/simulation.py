@@ -1,23 +1,14 @@
-"""Figures. Every function takes plain arrays/tensors and writes a PNG.
-
-The backend is left to matplotlib (Agg on a machine without a display), so importing the library
-in a notebook keeps inline figures; every figure is closed after it is saved.
-"""
+"""Figure of one forward simulation (``neuromotor simulate --plot``)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["plot_simulation", "save"]
+from . import plt, save
 
-
-def save(fig, path: str) -> None:
-    """Save and close a figure."""
-    fig.savefig(path, dpi=130, bbox_inches="tight")
-    plt.close(fig)
+__all__ = ["plot_simulation"]
 
 
 def plot_simulation(table: Mapping[str, np.ndarray], muscle_names: Sequence[str], path: str):

@@ -39,11 +39,11 @@ from pathlib import Path
 
 import torch
 
-from .networks import EXECUTION_STEPS, ExecutionInit, ExecutionRNN, OneRNN
-from .plant.arm import Arm
-from .rollout import Reacher
-from .task import CenterOutTask
-from .units import MM
+from ..networks import EXECUTION_STEPS, ExecutionInit, ExecutionRNN, OneRNN
+from ..plant.arm import Arm
+from ..rollout import Reacher
+from ..task import CenterOutTask
+from ..units import MM
 
 __all__ = [
     "EXECUTION_INITS",
@@ -362,9 +362,8 @@ def optimize_initial_states(
         Jp.append(g[c * K : (c + 1) * K])
     Jp = torch.stack(Jp, -2) / MM  # (K, 2, N), mm per unit
     with torch.no_grad():  # as Reacher.score, plus the speed
-        p, v = reacher.final_hand(x_best)
-        loss = reacher.task.loss(p, v, targets)
-        err = reacher.task.final_error_mm(p, targets)
+        o = reacher.outcome(x_best, targets)
+        loss, err, v = o.loss, o.error_mm, o.hand_vel
     return FloorResult(
         x_e0=x_best,
         final_error_mm=err,
