@@ -179,6 +179,7 @@ def _add_train(sub) -> None:
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     _add_threads(p)
+    _add_device(p)
     p.set_defaults(func=_run_train)
 
 
@@ -201,6 +202,22 @@ def _add_threads(p) -> None:
         help="torch threads (default 1: the fastest on a 2-core CPU, and the same numbers on "
         "every machine)",
     )
+
+
+def _add_device(p, what: str = "the rollouts and training") -> None:
+    p.add_argument(
+        "--device",
+        default="cpu",
+        help=f"torch device of {what}: cpu (default), cuda, cuda:1, mps; one that is not here "
+        "is refused before any work starts",
+    )
+
+
+def _device(args):
+    """``args.device`` checked against this machine (exit 2 naming it when it is not here)."""
+    from .devices import resolve_device
+
+    return resolve_device(args.device, name="--device")
 
 
 def _set_threads(n: int) -> None:
@@ -265,6 +282,7 @@ def _run_train(args) -> None:
 
     from .training import TrainingInterrupted, load_config, train
 
+    device = _device(args)
     if args.resume:
         if args.out and args.out != args.resume:
             raise CLIError("--resume DIR continues DIR; do not also give a different --out")
@@ -297,10 +315,10 @@ def _run_train(args) -> None:
     _set_threads(args.threads)
     print(
         f"neuromotor train: method={config.method} network={config.network} seed={config.seed} "
-        f"episodes={config.episodes} threads={args.threads}"
+        f"episodes={config.episodes} threads={args.threads} device={device}"
     )
     try:
-        metrics = train(config, out, resume=resume, progress=not args.no_progress)
+        metrics = train(config, out, resume=resume, progress=not args.no_progress, device=device)
     except TrainingInterrupted as exc:
         print(f"interrupted: {exc}; resume with: neuromotor train --resume {out}")
         raise SystemExit(130) from None
@@ -314,13 +332,16 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--targets-file", required=True, metavar="CSV")
     p.add_argument("--out", required=True, metavar="JSON")
     p.add_argument("--plot", metavar="PNG")
+    _add_device(p, "the reaches")
     p.set_defaults(func=_run_evaluate)
 
 
 def _run_evaluate(args) -> None:
     from .analysis.evaluation import evaluate
 
-    result = evaluate(args.checkpoint, args.targets_file, args.out, figure=args.plot)
+    result = evaluate(
+        args.checkpoint, args.targets_file, args.out, figure=args.plot, device=_device(args)
+    )
     n = len(result["final_error_mm"])
     print(f"wrote {args.out}: {n} targets, mean error {result['mean_error_mm']:.3f} mm")
 
@@ -335,6 +356,7 @@ def _add_exec_floor(sub) -> None:
     p.add_argument("--iterations", type=_positive_int, default=None)
     p.add_argument("--starts", type=_positive_int, default=1)
     p.add_argument("--out", required=True, metavar="JSON")
+    _add_device(p, "the plant and the execution network")
     p.set_defaults(func=_run_exec_floor)
 
 
@@ -342,7 +364,12 @@ def _run_exec_floor(args) -> None:
     from .analysis.floor import run_exec_floor
 
     result = run_exec_floor(
-        args.seed, args.out, init_name=args.init, iterations=args.iterations, starts=args.starts
+        args.seed,
+        args.out,
+        init_name=args.init,
+        iterations=args.iterations,
+        starts=args.starts,
+        device=_device(args),
     )
     print(
         f"wrote {args.out}: init={args.init} seed={args.seed} "
@@ -375,6 +402,7 @@ def _add_generalize(sub) -> None:
     )
     p.add_argument("--seed", type=_seed, default=0)
     p.add_argument("--out", required=True, metavar="DIR")
+    _add_device(p, "the candidate rollouts")
     p.set_defaults(func=_run_generalize)
 
 
@@ -390,6 +418,7 @@ def _margin(text: str) -> float | None:
 def _run_generalize(args) -> None:
     from .generalization.experiment import generalize
 
+    device = _device(args)
     result = generalize(
         args.checkpoint,
         args.targets_file,
@@ -402,6 +431,7 @@ def _run_generalize(args) -> None:
         seed=args.seed,
         sigma0=args.sigma0,
         search_margin=args.search_margin,
+        device=device,
     )
     print(
         f"wrote {args.out}/results.json: mean error {result['mean_error_mm']:.3f} mm "
@@ -420,6 +450,7 @@ def _add_fault_tolerance(sub) -> None:
         help="the paper's uniform-slope Lyapunov Gramian, or one linearized along the reaches",
     )
     p.add_argument("--out", required=True, metavar="DIR")
+    _add_device(p, "the noisy rollouts")
     p.set_defaults(func=_run_fault_tolerance)
 
 
@@ -429,7 +460,11 @@ def _run_fault_tolerance(args) -> None:
     if args.horizon is not None and not args.horizon > 0:
         raise CLIError(f"--horizon must be positive (s), got {args.horizon}")
     result = fault_tolerance(
-        args.checkpoint, args.out, horizon_s=args.horizon, gramian=args.gramian
+        args.checkpoint,
+        args.out,
+        horizon_s=args.horizon,
+        gramian=args.gramian,
+        device=_device(args),
     )
     rho = {k: round(v["rho"], 3) for k, v in result["spearman"].items()}
     print(f"wrote {args.out}/results.json: Spearman rho per noise norm {rho}")
@@ -442,34 +477,154 @@ def _add_reproduce(sub) -> None:
         "--out", required=True, metavar="DIR", help="run directory (an old one continues)"
     )
     p.add_argument("--quick", action="store_true", help="reduced run (one seed, small budgets)")
-    p.add_argument("--device", default="cpu", help="torch device of the runs (cpu, cuda)")
+    _add_device(p, "the runs (with cuda and local workers the runs train one by one here)")
     _add_set(p, "generalization.iterations=20, seeds=[0,1], learning.episodes=100000")
+    _add_executor(p, "the training runs")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=_run_reproduce)
 
 
-def _run_reproduce(args) -> None:
-    import torch
+def _add_executor(p, what: str, default: str = "local") -> None:
+    p.add_argument(
+        "--executor",
+        choices=["local", "ray"],
+        default=default,
+        help=f"where {what} run: local worker processes, or one Ray task each (needs the "
+        f"cluster extra) (default {default})",
+    )
+    p.add_argument(
+        "--address",
+        metavar="ADDR",
+        help="with --executor ray: an existing Ray cluster (head:6379, ray://head:10001, auto); "
+        "default a local Ray instance sized to this machine",
+    )
 
+
+def _check_executor(args) -> None:
+    if args.executor != "ray":
+        if args.address is not None:
+            raise CLIError("--address is for --executor ray")
+        return
+    from .executors import require_ray
+
+    try:
+        require_ray()
+    except ImportError as exc:
+        raise CLIError(str(exc)) from None
+
+
+def _run_reproduce(args) -> None:
     from .config import override
     from .reproduce import ReproduceSettings, reproduce
     from .training import TrainingInterrupted
 
-    try:
-        device = torch.device(args.device)
-    except RuntimeError:
-        raise CLIError(
-            f"--device must be a torch device (cpu, cuda), got {args.device!r}"
-        ) from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise CLIError("--device cuda: no CUDA device is available to this torch build")
+    device = _device(args)
+    _check_executor(args)
     settings = ReproduceSettings.quick() if args.quick else ReproduceSettings()
     settings = override(settings, args.set)
     try:
-        reproduce(args.out, settings, device=device, progress=not args.no_progress)
+        reproduce(
+            args.out,
+            settings,
+            device=device,
+            executor=args.executor,
+            address=args.address,
+            progress=not args.no_progress,
+        )
     except TrainingInterrupted as exc:
         print(f"interrupted: {exc}; continue with the same command")
         raise SystemExit(130) from None
+
+
+# ---------------------------------------------------------------------------- sweep
+def _add_sweep(sub) -> None:
+    p = sub.add_parser(
+        "sweep", help="one training run per combination of seeds and settings (Ray tasks)"
+    )
+    p.add_argument(
+        "--seeds", default="0", metavar="SEEDS", help="seeds: 0-9, 0,2,5 or 0-3,10 (default 0)"
+    )
+    _add_set(p, "episodes=20000, learner.step.lr=3e-3")
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2,...",
+        help="vary one setting over these values (repeatable: every combination runs, with "
+        "every seed); values are read as by --set, commas inside [...] stay in the value",
+    )
+    p.add_argument("--out", required=True, metavar="DIR", help="sweep directory (continued)")
+    _add_executor(p, "the runs", default="ray")
+    _add_device(p, "the runs (under Ray: cpu or cuda, Ray assigns each run its GPU)")
+    p.add_argument(
+        "--gpus-per-run",
+        type=_float,
+        default=None,
+        metavar="F",
+        help="with --device cuda under Ray: the share of a GPU each run takes (default 1; "
+        "0.25 packs four runs on each GPU)",
+    )
+    p.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="with --executor local: worker processes (default the CPU count)",
+    )
+    p.add_argument("--dry-run", action="store_true", help="list the runs (all checked) and exit")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_sweep)
+
+
+def _run_sweep(args) -> None:
+    from .config import override, parse_assignment
+    from .sweep import parse_grid, parse_seeds, plan, sweep
+    from .training import TrainingConfig
+
+    seeds = parse_seeds(args.seeds)
+    grid = [parse_grid(g) for g in args.grid]
+    set_keys = {parse_assignment(a)[0] for a in args.set}
+    if "seed" in set_keys:
+        raise CLIError("--set seed=...: give the seeds with --seeds")
+    both = sorted(set_keys & {a.key for a in grid})
+    if both:
+        raise CLIError(f"{', '.join(both)} is given by both --set and --grid; keep one")
+    if args.executor == "local" and args.gpus_per_run is not None:
+        raise CLIError("--gpus-per-run is for --executor ray")
+    if args.executor == "ray" and args.workers is not None:
+        raise CLIError("--workers is for --executor local; Ray sizes itself to the machine")
+    base = override(TrainingConfig.make(), args.set)
+    runs = plan(base, seeds, grid)  # every run's configuration checked before anything else
+    if args.dry_run:
+        for r in runs:
+            print(r.name)
+        print(f"{len(runs)} runs")
+        return
+    if args.executor == "local" or args.address is None:
+        _device(args)  # the device must be here (with --address: on the cluster's nodes)
+    _check_executor(args)
+    try:
+        summary = sweep(
+            args.out,
+            base,
+            seeds,
+            grid,
+            executor=args.executor,
+            address=args.address,
+            device=args.device,
+            gpus_per_run=args.gpus_per_run,
+            workers=args.workers,
+            progress=not args.no_progress,
+        )
+    except KeyboardInterrupt:
+        print(f"interrupted; run the same command again to continue ({args.out}/sweep.md)")
+        raise SystemExit(130) from None
+    n = len(summary["runs"])
+    print(
+        f"wrote {args.out}/sweep.md: {summary['finished']} of {n} runs finished, "
+        f"{summary['failed']} failed ({summary['wall_time_s']:.0f} s)"
+    )
+    if summary["failed"]:
+        raise SystemExit(1)
 
 
 # ---------------------------------------------------------------------------- main
@@ -484,6 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_generalize(sub)
     _add_fault_tolerance(sub)
     _add_reproduce(sub)
+    _add_sweep(sub)
     return parser
 
 

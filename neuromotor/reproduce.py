@@ -11,6 +11,11 @@ Settings: ``ReproduceSettings`` holds the seeds, whether the plant is compiled, 
 settings object per experiment under the experiment's name (``settings.generalization.
 iterations``); ``override(settings, ["generalization.iterations=20"])`` changes any of them.
 
+Executors: the training runs of every experiment (``jobs``) are submitted first, to worker
+processes on this machine (``executor="local"``, the default) or to Ray tasks
+(``executor="ray"``, on a local Ray instance or the cluster at ``address``; the ``cluster``
+extra), while the main process runs the analyses as their runs finish (``neuromotor.executors``).
+
 Reruns: a finished step leaves its result file (``metrics.json`` / ``results.json``) and is
 skipped on the next call with the same settings; an interrupted training resumes from its
 checkpoint (the settings are stored in ``settings.json`` and must match). So an interrupted
@@ -31,6 +36,8 @@ from pathlib import Path
 import torch
 
 from .config import encode, register
+from .devices import resolve_device
+from .executors import EXECUTORS, LocalExecutor, RayExecutor, require_ray
 from .experiments import EXPERIMENTS
 from .experiments import execution_floor as _floor
 from .experiments import fault_tolerance as _fault
@@ -39,7 +46,7 @@ from .experiments import learner_comparison as _bptt
 from .experiments import motion_learning as _learning
 from .experiments import network_comparison as _compare
 from .experiments import untrained_targets as _untrained
-from .experiments._context import Context, Row, check_int, train_job
+from .experiments._context import Context, Row, check_int
 
 __all__ = ["ReproduceSettings", "reproduce", "summary_markdown", "SUMMARY_JSON", "SUMMARY_MD"]
 
@@ -169,6 +176,8 @@ def reproduce(
     quick: bool = False,
     device: str | torch.device | None = None,
     workers: int | None = None,
+    executor="local",
+    address: str | None = None,
     progress: bool = True,
     log: Callable[[str], None] = print,
 ) -> dict:
@@ -180,20 +189,29 @@ def reproduce(
         quick: the reduced CI run (ignored when ``settings`` is given).
         device: torch device of the rollouts and training (None: CPU); the execution-network
             floor, the Gramian and the CMA-ES bookkeeping stay on the CPU.
-        workers: training runs in parallel worker processes, one torch thread each (None: the
-            number of CPUs, at most 2, on the CPU; 1 on a GPU). The results do not depend on it:
-            every run, in a worker or not, uses one thread.
+        workers: with the local executor, training runs in parallel worker processes, one
+            torch thread each (None: the number of CPUs, at most 2, on the CPU; 1 on a GPU,
+            where the runs train one after another in this process). The results do not depend
+            on it: every run, in a worker or not, uses one thread.
+        executor: ``"local"`` (worker processes, above), ``"ray"`` (one Ray task per training
+            run: a local Ray instance sized to the machine, or the cluster at ``address``) or an
+            executor object (``submit(folder, config) -> Future`` and ``shutdown(cancel)``, as
+            in ``neuromotor.executors``).
+        address: the Ray cluster of ``executor="ray"`` (None: a local instance).
         progress: progress bars of the training runs.
         log: where step messages go.
 
     Raises:
-        ValueError: ``out_dir`` holds a run with other settings.
+        ValueError: ``out_dir`` holds a run with other settings; a bad device, executor or
+            executor option.
+        ImportError: ``executor="ray"`` without Ray installed (the message names the extra).
     """
     if settings is None:
         settings = ReproduceSettings.quick() if quick else ReproduceSettings()
     if not isinstance(settings, ReproduceSettings):
         raise ValueError(f"settings must be ReproduceSettings, got {type(settings).__name__}")
-    device = torch.device("cpu") if device is None else torch.device(device)
+    device = resolve_device(device)
+    _check_executor(executor, workers, address)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     stored = out / SETTINGS
@@ -208,31 +226,19 @@ def reproduce(
             )
     else:
         stored.write_text(json.dumps(sd, indent=1))
-    if workers is None:
-        workers = 1 if device.type != "cpu" else min(2, _cpu_count())
-    check_int("workers", workers, 1)
     ctx = Context(out, settings, log, progress, device)
     torch.set_num_threads(1)  # as in the workers: the same numbers however many there are
     t0 = time.perf_counter()
     timings = {}
-    pool = None
-    if workers > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
+    pool = _executor(executor, workers, address, device, progress)
+    if pool is not None:
         from .training import METRICS
 
-        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-        todo = [
-            (folder, config)
-            for m in EXPERIMENTS
-            for folder, config in m.jobs(ctx)
-            if not (out / folder / METRICS).exists()
-        ]
-        for k, (folder, config) in enumerate(todo):
-            ctx.futures[folder] = pool.submit(
-                train_job, str(out / folder), config.to_dict(), str(device), progress, k % workers
-            )
+        log(f"training runs: {pool.describe()}")
+        for m in EXPERIMENTS:
+            for folder, config in m.jobs(ctx):
+                if not (out / folder / METRICS).exists():
+                    ctx.futures[folder] = pool.submit(out / folder, config)
     try:
         for i, m in enumerate(EXPERIMENTS, 1):
             log(f"[{i}/{len(EXPERIMENTS)}] {m.TITLE}")
@@ -241,7 +247,7 @@ def reproduce(
             timings[m.TITLE] = time.perf_counter() - ts
     finally:
         if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+            pool.shutdown(cancel=True)
     figures = _figures(ctx)
     summary = {
         "quick": sd["quick"],
@@ -249,7 +255,8 @@ def reproduce(
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
         "device": str(device),
-        "workers": workers,
+        "workers": 1 if pool is None else pool.workers,
+        "executor": "this process" if pool is None else pool.describe(),
         "machine": f"{platform.machine()}, {platform.system()}, {_cpu_count()} CPUs",
         "wall_time_s": time.perf_counter() - t0,
         "step_wall_time_s": timings,
@@ -262,6 +269,33 @@ def reproduce(
     (out / SUMMARY_MD).write_text(summary_markdown(summary["rows"], summary))
     log(f"wrote {out / SUMMARY_MD}")
     return summary
+
+
+def _check_executor(executor, workers, address) -> None:
+    if isinstance(executor, str):
+        if executor not in EXECUTORS:
+            raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
+        if executor == "ray":
+            if workers is not None:
+                raise ValueError("workers is for the local executor; Ray sizes itself")
+            require_ray()
+        elif address is not None:
+            raise ValueError("address is for executor='ray', not the local worker processes")
+    elif not callable(getattr(executor, "submit", None)):
+        raise ValueError(f"executor must be a name in {EXECUTORS} or an executor object")
+    if workers is not None:
+        check_int("workers", workers, 1)
+
+
+def _executor(executor, workers, address, device, progress):
+    """The executor of the training runs (None: they train in this process, one by one)."""
+    if not isinstance(executor, str):
+        return executor
+    if executor == "ray":
+        return RayExecutor(device, address)
+    if workers is None:
+        workers = 1 if device.type != "cpu" else min(2, _cpu_count())
+    return LocalExecutor(workers, device, progress) if workers > 1 else None
 
 
 def _cpu_count() -> int:

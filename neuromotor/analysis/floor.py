@@ -390,6 +390,7 @@ def exec_floor(
     targets: torch.Tensor | None = None,
     execution_steps: int = EXECUTION_STEPS,
     progress: Callable[[int, float], None] | None = None,
+    device: str | torch.device | None = None,
 ) -> dict:
     """The floor of the execution network ``ExecutionRNN(init, generator=seed)`` (JSON-ready).
 
@@ -407,6 +408,9 @@ def exec_floor(
         task: the task (``CenterOutTask(arm.kinematics)`` by default).
         targets: (K, 2) targets, m (``task.targets()``, A-H, by default).
         execution_steps: execution steps (270: t2 = 0.27 s; fewer only for quick checks).
+        device: where the plant, the network and the optimization run (None: the CPU; a given
+            ``arm`` is moved there). The network is drawn on the CPU and then moved, so a seed
+            gives the same network on every device.
 
     Returns:
         dict with ``seed``, ``init`` (name or "custom"), ``init_params``, ``optimizer``,
@@ -427,17 +431,19 @@ def exec_floor(
     if dtype not in (torch.float32, torch.float64):
         raise ValueError(f"dtype must be torch.float32 or torch.float64, got {dtype!r}")
     optimizer = LevenbergMarquardt() if optimizer is None else optimizer
+    device = torch.device("cpu") if device is None else torch.device(device)
     t0 = time.perf_counter()
-    arm = Arm() if arm is None else arm
+    arm = (Arm() if arm is None else arm).to(device)
     task = CenterOutTask(arm.kinematics) if task is None else task
     gen = torch.Generator().manual_seed(seed)
-    exec_net = ExecutionRNN(init, generator=gen, dtype=dtype)
+    exec_net = ExecutionRNN(init, generator=gen, dtype=dtype).to(device)
     reacher = Reacher(task, exec_net, arm, execution_steps)
     if targets is None:
-        targets = task.targets(dtype=dtype)
+        targets = task.targets(dtype=dtype, device=device)
         names = list(task.target_names)
     else:
         names = [f"T{i + 1}" for i in range(targets.shape[0])]
+        targets = targets.to(device)
     res = optimize_initial_states(
         reacher,
         targets,
@@ -459,6 +465,7 @@ def exec_floor(
         "start_std": start_std,
         "l2_penalty_mm2": l2_penalty_mm2,
         "dtype": str(dtype).removeprefix("torch."),
+        "device": str(device),
         "target_names": names,
         "targets_m": targets.double().tolist(),
         "final_error_mm": res.final_error_mm.double().tolist(),
@@ -490,6 +497,7 @@ def run_exec_floor(
     l2_penalty_mm2: float = 0.01,
     execution_steps: int = EXECUTION_STEPS,
     progress: Callable[[int, float], None] | None = None,
+    device: str | torch.device | None = None,
 ) -> dict:
     """``neuromotor exec-floor``: the floor of ``init_name`` with Levenberg-Marquardt, to JSON.
 
@@ -502,6 +510,7 @@ def run_exec_floor(
         l2_penalty_mm2: as for :func:`exec_floor`.
         execution_steps: as for :func:`exec_floor`.
         progress: as for :func:`exec_floor`.
+        device: as for :func:`exec_floor`.
 
     Returns:
         the dict written (see :func:`exec_floor`).
@@ -516,6 +525,7 @@ def run_exec_floor(
         l2_penalty_mm2=l2_penalty_mm2,
         execution_steps=execution_steps,
         progress=progress,
+        device=device,
     )
     result["init"] = init_name
     out = Path(out)

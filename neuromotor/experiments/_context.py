@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..executors import train_job
+
 __all__ = [
     "Context",
     "Figure",
@@ -96,7 +98,8 @@ class Context:
         progress: show progress bars.
         device: torch device of rollouts and training.
         results: experiment name -> its results (filled as the steps run).
-        futures: training folder -> future of a job already submitted to a worker.
+        futures: training folder -> future of a run already submitted to an executor
+            (``neuromotor.executors``: worker processes or Ray tasks).
     """
 
     out: Path
@@ -138,22 +141,6 @@ class Context:
     def main_run(self, seed: int) -> Path:
         """Folder of the main node-perturbation run of ``seed`` (motion learning)."""
         return self.out / f"learning/np-two-rnn-seed{seed}"
-
-
-def train_job(folder: str, config: dict, device: str, progress: bool, position) -> dict:
-    """One training run (top level, so that worker processes can run it): resumed if begun."""
-    from ..training import CHECKPOINT, TrainingConfig, train
-
-    torch.set_num_threads(1)
-    d = Path(folder)
-    return train(
-        TrainingConfig.from_dict(config),
-        d,
-        resume=(d / CHECKPOINT).exists(),
-        progress=progress,
-        device=device,
-        bar_position=position,
-    )
 
 
 def write_targets(path: Path, rows: Sequence[tuple[float, float]], header=("x_m", "y_m")) -> Path:

@@ -1,0 +1,372 @@
+"""``neuromotor sweep`` and the executors: grid parsing, the plan, resume/skip, failures, Ray.
+
+The end-to-end sweep on a local Ray instance is skipped when Ray (the ``cluster`` extra) is not
+installed; CI installs it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from neuromotor import sweep as sw
+from neuromotor.cli import main
+from neuromotor.config import override
+from neuromotor.executors import describe_error, make_executor, ray_task_resources
+from neuromotor.training import METRICS, TrainingConfig, load_checkpoint, train
+
+# two updates of 24 episodes (8 targets x (2 noisy + 1 noise-free)), a checkpoint after each
+TINY = [
+    "learner.noise_draws=2",
+    "episodes=48",
+    "eval_every=24",
+    "checkpoint_every=24",
+    "compile_plant=false",
+    "floor_iterations=0",
+]
+NO_RAY = "Ray is not installed (the cluster extra: pip install -e '.[cluster]')"
+
+
+def _base() -> TrainingConfig:
+    return override(TrainingConfig.make(), TINY)
+
+
+def _corrupt(folder) -> None:
+    folder.mkdir(parents=True)
+    (folder / "checkpoint.pt").write_bytes(b"not a checkpoint")
+
+
+def _csv(path) -> list[dict]:
+    with path.open() as f:
+        return list(csv.DictReader(f))
+
+
+# ---------------------------------------------------------------------------- parsing
+@pytest.mark.parametrize(
+    "text, seeds",
+    [("0-3", (0, 1, 2, 3)), ("7", (7,)), ("0,2,5", (0, 2, 5)), ("0-1, 10-11", (0, 1, 10, 11))],
+)
+def test_seeds_parse(text, seeds):
+    assert sw.parse_seeds(text) == seeds
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("3-1", "backwards"),
+        ("0-2,1", r"\[1\] appear twice"),
+        ("a", "'a'"),
+        ("-1", "'-1'"),
+        ("", "0-9"),
+    ],  # fmt: skip
+)
+def test_bad_seeds_are_refused(text, match):
+    with pytest.raises(ValueError, match=match):
+        sw.parse_seeds(text)
+
+
+def test_grid_splits_at_top_level_commas_only():
+    a = sw.parse_grid("learner.step.lr=1e-3, 3e-3")
+    assert a == sw.GridAxis("learner.step.lr", ("1e-3", "3e-3"))
+    b = sw.parse_grid("task.start_posture_rad=[0.8,1.5],[0.9,1.6]")
+    assert b.values == ("[0.8,1.5]", "[0.9,1.6]")
+    c = sw.parse_grid('learner.step={"type":"PlainStep","eta":0.02},AdamStep')
+    assert c.values == ('{"type":"PlainStep","eta":0.02}', "AdamStep")
+
+
+@pytest.mark.parametrize(
+    "text, match",
+    [("learner.step.lr", "KEY=VALUE"), ("=1,2", "KEY=VALUE"), ("episodes=", "no empty value"),
+     ("episodes=10,,20", "no empty value"), ("learner.step.lr=1e-3,0.001", "twice")],
+)  # fmt: skip
+def test_bad_grids_are_refused(text, match):
+    with pytest.raises(ValueError, match=match):
+        sw.parse_grid(text)
+
+
+# ---------------------------------------------------------------------------- the plan
+def test_plan_is_the_product_of_grid_and_seeds():
+    grid = [sw.parse_grid("learner.step.lr=1e-3,3e-3"), sw.parse_grid("network=two-rnn,one-rnn")]
+    runs = sw.plan(_base(), (4, 5), grid)
+    assert len(runs) == 8
+    assert [r.values for r in runs[:3]] == [
+        {"learner.step.lr": "0.001", "network": "two-rnn", "seed": "4"},
+        {"learner.step.lr": "0.001", "network": "two-rnn", "seed": "5"},
+        {"learner.step.lr": "0.001", "network": "one-rnn", "seed": "4"},
+    ]
+    assert runs[0].name == "learner.step.lr=0.001,network=two-rnn,seed=4"
+    assert runs[0].config.learner.step.lr == 1e-3 and runs[0].config.seed == 4
+    assert runs[-1].config.network == "one-rnn" and runs[-1].config.learner.step.lr == 3e-3
+    assert runs[0].config.episodes == 48  # the base's settings in every run
+    assert len({r.name for r in runs}) == 8
+
+
+def test_plan_names_lossy_values_with_a_hash():
+    runs = sw.plan(_base(), (0,), [sw.parse_grid("task.start_posture_rad=[0.8,1.5],[0.9,1.5]")])
+    a, b = (r.name for r in runs)
+    assert a != b and "/" not in a and "[" not in a
+    assert sw.plan(_base(), (0,), [sw.parse_grid("task.start_posture_rad=[0.8,1.5]")])[0].name == a
+
+
+@pytest.mark.parametrize(
+    "grid, match",
+    [
+        (["learner.step.lrr=1e-3"], "unknown key 'learner.step.lrr'"),
+        (["learner.step.lr=1e-3,-1"], r"run learner.step.lr=-1, seed=0: learner.step.lr"),
+        (["episodes=10,ten"], "episodes: expected an integer"),
+        (["seed=1,2"], "--seeds"),
+        (["episodes=10", "episodes=20"], "given twice"),
+        (["task.start_posture_rad=[0.9,1.6]"], "outside the reachable workspace"),
+    ],
+)
+def test_plan_checks_every_run_before_any_work(grid, match):
+    with pytest.raises(ValueError, match=match):
+        sw.plan(_base(), (0,), [sw.parse_grid(g) for g in grid])
+
+
+def test_plan_refuses_two_runs_of_one_configuration():
+    with pytest.raises(ValueError, match="same configuration"):
+        sw.plan(_base(), (0,), [sw.parse_grid("checkpoint_every=24,24.0")])
+
+
+def test_a_folder_of_another_run_is_refused_before_anything_is_written(tmp_path):
+    base = _base()
+    run = sw.plan(base, (0,))[0]
+    (tmp_path / run.name).mkdir()
+    other = override(run.config, ["episodes=96"]).to_dict()
+    (tmp_path / run.name / METRICS).write_text(json.dumps({"config": other}))
+    with pytest.raises(ValueError, match="another configuration.*episodes: stored 96, now 48"):
+        sw.sweep(tmp_path, base, (0,), executor="local", log=lambda _: None)
+    assert sorted(p.name for p in tmp_path.iterdir()) == [run.name]
+
+
+# ---------------------------------------------------------------------------- executors
+def test_ray_task_resources():
+    cpu, cuda = torch.device("cpu"), torch.device("cuda")
+    assert ray_task_resources(cpu, None) == {"num_cpus": 1}
+    assert ray_task_resources(cuda, None) == {"num_cpus": 1, "num_gpus": 1.0}
+    assert ray_task_resources(cuda, 0.25) == {"num_cpus": 1, "num_gpus": 0.25}
+    assert ray_task_resources(cuda, 2) == {"num_cpus": 1, "num_gpus": 2.0}
+    for device, share, match in [
+        (torch.device("cuda:1"), None, "without an index"),
+        (cuda, 0.0, "> 0"),
+        (cuda, 1.5, "whole number"),
+        (cpu, 0.5, "for --device cuda"),
+        (torch.device("mps"), None, "cpu or cuda"),
+    ]:
+        with pytest.raises(ValueError, match=match):
+            ray_task_resources(device, share)
+
+
+def test_describe_error_unwraps_a_task_error():
+    class TaskError(Exception):  # the shape of ray.exceptions.RayTaskError
+        def __init__(self, cause):
+            super().__init__("ray::train_job() (pid=1)\n  Traceback ...\n" + str(cause))
+            self.cause = cause
+
+    err = TaskError(ValueError("checkpoint 'x' is corrupt\nor unreadable"))
+    assert describe_error(err) == "ValueError: checkpoint 'x' is corrupt or unreadable"
+    assert describe_error(RuntimeError("x" * 1000)).endswith("...")
+    assert len(describe_error(RuntimeError("x" * 1000))) == 400
+
+
+def test_executor_options_belong_to_their_kind():
+    with pytest.raises(ValueError, match="address is for the ray executor"):
+        make_executor("local", address="head:6379")
+    with pytest.raises(ValueError, match="workers is for the local executor"):
+        make_executor("ray", workers=2)
+    with pytest.raises(ValueError, match="executor must be one of"):
+        make_executor("slurm")
+
+
+def test_ray_is_not_imported_with_the_package():
+    code = (
+        "import sys, neuromotor, neuromotor.cli, neuromotor.sweep, neuromotor.executors, "
+        "neuromotor.reproduce; print('ray' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+# ---------------------------------------------------------------------------- local runs
+def test_local_sweep_skips_finished_runs_and_reports_a_failed_one(tmp_path):
+    base = _base()
+    done, bad = sw.plan(base, (0, 1))
+    (tmp_path / done.name).mkdir()
+    metrics = {
+        "config": done.config.to_dict(),
+        "mean_error_mm": 0.8,
+        "episodes": 48,
+        "wall_time_s": 5.0,
+        "first_episode_below_mm": {"10": 0, "1": 24},
+        "eval_curve": [{"episode": 0, "wall_time_s": 0.0}, {"episode": 24, "wall_time_s": 2.5}],
+    }
+    (tmp_path / done.name / METRICS).write_text(json.dumps(metrics))
+    _corrupt(tmp_path / bad.name)
+    logs = []
+    summary = sw.sweep(tmp_path, base, (0, 1), executor="local", workers=1, progress=False,
+                       log=logs.append)  # fmt: skip
+    assert "2 runs, 1 finished before, 1 to run" in logs[0]
+    assert summary["finished"] == 1 and summary["failed"] == 1
+    rows = _csv(tmp_path / sw.SWEEP_CSV)
+    assert [r["seed"] for r in rows] == ["0", "1"]
+    assert rows[0]["status"] == "done" and float(rows[0]["final_error_mm"]) == 0.8
+    assert rows[0]["episodes_to_1mm"] == "24" and float(rows[0]["wall_time_to_1mm_s"]) == 2.5
+    assert rows[1]["status"] == "failed" and rows[1]["final_error_mm"] == ""
+    assert rows[1]["error"].startswith("ValueError: checkpoint") and "corrupt" in rows[1]["error"]
+    md = (tmp_path / sw.SWEEP_MD).read_text()
+    assert "1 finished, 1 failed" in md and "corrupt" in md
+    assert (tmp_path / sw.SWEEP_FIGURE).stat().st_size > 1000
+    record = json.loads((tmp_path / sw.SWEEP_JSON).read_text())
+    assert record["base_changes"]["episodes"] == 48 and record["seeds"] == [0, 1]
+
+
+# ---------------------------------------------------------------------------- the CLI
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (["--grid", "learner.step.lrr=1e-3,3e-3"], "learner.step.lrr"),
+        (["--set", "learner.step.lrr=1e-3"], "learner.step.lrr"),
+        (["--grid", "episodes=10,x"], "episodes"),
+        (["--set", "seed=3"], "--seeds"),
+        (["--set", "episodes=10", "--grid", "episodes=20,30"], "episodes is given by both"),
+        (["--seeds", "3-1"], "backwards"),
+        (["--executor", "local", "--address", "head:6379"], "--address is for --executor ray"),
+        (["--executor", "ray", "--workers", "2"], "--workers is for --executor local"),
+        (["--executor", "local", "--gpus-per-run", "0.5"], "--gpus-per-run"),
+        (["--device", "cuda"], "--device 'cuda'"),
+        (["--device", "gpu0"], "--device must be a torch device"),
+    ],
+)
+def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, match):
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--out", str(out), "--executor", "local", *args]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("neuromotor: error:") and match in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_cli_without_ray_names_the_extra(tmp_path, capsys, monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    assert main(["sweep", "--seeds", "0-1", "--out", str(tmp_path / "s")]) == 2
+    assert 'pip install "neuromotor[cluster]"' in capsys.readouterr().err
+    assert main(["reproduce", "--quick", "--executor", "ray", "--out", str(tmp_path / "r")]) == 2
+    assert "neuromotor[cluster]" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists() and not (tmp_path / "r").exists()
+
+
+def test_cli_dry_run_lists_the_runs(tmp_path, capsys):
+    args = ["sweep", "--seeds", "0-2", "--grid", "learner.step.lr=1e-3,3e-3", "--dry-run"]
+    assert main([*args, "--out", str(tmp_path / "s")]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "learner.step.lr=0.001,seed=0" and lines[-1] == "6 runs"
+    assert not (tmp_path / "s").exists()
+
+
+def test_reproduce_checks_its_executor_before_writing(tmp_path, capsys):
+    from neuromotor.reproduce import reproduce
+
+    with pytest.raises(ValueError, match="executor must be one of"):
+        reproduce(tmp_path / "a", executor="slurm", log=lambda _: None)
+    with pytest.raises(ValueError, match="address is for executor='ray'"):
+        reproduce(tmp_path / "b", address="head:6379", log=lambda _: None)
+    assert main(["reproduce", "--out", str(tmp_path / "c"), "--address", "head:6379"]) == 2
+    assert "--address is for --executor ray" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------------------- on Ray
+class _Stop(Exception):
+    pass
+
+
+@pytest.fixture(scope="module")
+def ray_session():
+    ray = pytest.importorskip("ray", reason=NO_RAY)
+    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def ray_sweep(ray_session, tmp_path_factory):
+    """Seed 0 trains from scratch, seed 1 resumes an interrupted run, seed 2 fails."""
+    out = tmp_path_factory.mktemp("sweep")
+    base = _base()
+    runs = sw.plan(base, (0, 1, 2))
+
+    def stop(loop):
+        if loop["episodes"] >= 48:  # after the checkpoint at 24, before the one at 48
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        train(runs[1].config, out / runs[1].name, progress=False, figures=False, callback=stop)
+    interrupted = load_checkpoint(out / runs[1].name)[1]["loop"]
+    _corrupt(out / runs[2].name)
+    logs = []
+    summary = sw.sweep(out, base, (0, 1, 2), progress=False, log=logs.append)
+    return out, runs, summary, interrupted, logs
+
+
+def test_ray_sweep_trains_resumes_and_reports_the_failure(ray_sweep):
+    out, runs, summary, interrupted, logs = ray_sweep
+    assert any(line.startswith("runs on: Ray ") for line in logs)
+    assert [r["status"] for r in summary["runs"]] == ["done", "done", "failed"]
+    assert "corrupt" in summary["runs"][2]["error"]
+    fresh = json.loads((out / runs[0].name / METRICS).read_text())
+    resumed = json.loads((out / runs[1].name / METRICS).read_text())
+    assert fresh["episodes"] == resumed["episodes"] == 48 and resumed["updates"] == 2
+    # the resumed run continued the interrupted one: its first evaluation is the stored one
+    assert resumed["eval_curve"][0] == interrupted["eval_curve"][0]
+    assert [e["episode"] for e in resumed["eval_curve"]] == [0, 24, 48]
+    rows = _csv(out / sw.SWEEP_CSV)
+    assert float(rows[0]["final_error_mm"]) == pytest.approx(fresh["mean_error_mm"])
+    assert int(rows[1]["episodes"]) == 48
+    assert (out / sw.SWEEP_FIGURE).stat().st_size > 1000
+    for name in ("checkpoint.pt", "fig4_learning.png"):
+        assert (out / runs[0].name / name).is_file()
+
+
+def test_ray_sweep_rerun_skips_finished_runs(ray_sweep):
+    out, runs, summary, _, _ = ray_sweep
+    stamp = (out / runs[0].name / METRICS).stat().st_mtime_ns
+    logs = []
+    again = sw.sweep(out, _base(), (0, 1, 2), progress=False, log=logs.append)
+    assert "3 runs, 2 finished before, 1 to run" in logs[0]
+    assert (out / runs[0].name / METRICS).stat().st_mtime_ns == stamp
+    assert [r["status"] for r in again["runs"]] == ["done", "done", "failed"]
+    assert again["runs"][:2] == summary["runs"][:2]
+
+
+def test_ray_refuses_gpu_runs_on_a_cluster_without_gpus(ray_session, monkeypatch):
+    from neuromotor.executors import RayExecutor
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 1)
+    with pytest.raises(ValueError, match="has 0 GPU"):
+        RayExecutor("cuda", gpus_per_run=0.5)
+    assert ray_session.is_initialized()  # a session it did not start is left running
+
+
+@pytest.mark.slow
+def test_reproduce_sends_its_training_runs_to_ray(ray_session, tmp_path):
+    from neuromotor import reproduce as rp
+
+    settings = override(
+        rp.ReproduceSettings.quick(),
+        {"learning.episodes": 520, "learning.eval_every": 520, "compare.episodes": 520,
+         "bptt.episodes": 16, "generalization.iterations": 2, "generalization.new_targets": 3,
+         "generalization.long_iterations": 3, "generalization.popsize": 4,
+         "floor.iterations": 1, "fault_tolerance.targets": 1},
+    )  # fmt: skip
+    logs = []
+    summary = rp.reproduce(tmp_path, settings, executor="ray", progress=False, log=logs.append)
+    assert summary["executor"].startswith("Ray ")
+    assert any("waiting for its worker" in line for line in logs)
+    assert not any(line.strip().endswith(": training") for line in logs)  # none trained here
+    assert (tmp_path / rp.SUMMARY_MD).is_file()
