@@ -52,6 +52,7 @@ nav:
       - Fault tolerance (Fig. 12): experiments/fault_tolerance.md
       - Results of a full run: results.md
   - Performance: performance.md
+  - Sweeps, Ray and GPUs: scaling.md
   - Deviations from the paper: deviations.md
   - Notebooks:
       - Plant tour: notebooks/01_plant_tour.ipynb

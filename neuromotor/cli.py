@@ -534,6 +534,9 @@ def _run_reproduce(args) -> None:
     except TrainingInterrupted as exc:
         print(f"interrupted: {exc}; continue with the same command")
         raise SystemExit(130) from None
+    except KeyboardInterrupt:  # while waiting for the workers: they wrote their checkpoints
+        print("interrupted; continue with the same command")
+        raise SystemExit(130) from None
 
 
 # ---------------------------------------------------------------------------- sweep

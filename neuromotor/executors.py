@@ -20,6 +20,7 @@ only when a `RayExecutor` is made.
 from __future__ import annotations
 
 import os
+import signal
 import time
 from concurrent.futures import Future
 from pathlib import Path
@@ -72,6 +73,15 @@ def describe_error(exc: BaseException, limit: int = 400) -> str:
 
 
 # ---------------------------------------------------------------------------- local
+def _worker_init() -> None:
+    """A worker leaves the terminal's process group and ignores SIGINT while idle: Ctrl-C
+    reaches the driver only, which interrupts the running trainings once each (``train``
+    installs its own handler while it runs: checkpoint, then stop)."""
+    if hasattr(os, "setpgrp"):
+        os.setpgrp()
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class LocalExecutor:
     """Training runs in ``workers`` worker processes on this machine.
 
@@ -94,24 +104,37 @@ class LocalExecutor:
         self.workers = workers
         self.device = resolve_device(device)
         self.progress = progress
-        self._pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"))
-        self._submitted = 0
+        self._pool = ProcessPoolExecutor(
+            workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init
+        )
+        self._futures: list[Future] = []
 
     def submit(self, folder: str | Path, config) -> Future:
         """Start ``train(config, folder)`` in a worker; the future's result is its metrics."""
-        position = self._submitted % self.workers
-        self._submitted += 1
-        return self._pool.submit(
+        position = len(self._futures) % self.workers
+        f = self._pool.submit(
             train_job, str(folder), config.to_dict(), str(self.device), self.progress, position
         )
+        self._futures.append(f)
+        return f
 
     def describe(self) -> str:
         return f"{self.workers} local worker process(es) on {self.device}"
 
     def shutdown(self, cancel: bool = False) -> None:
-        """Wait for the running runs (after a Ctrl-C they checkpoint and stop); with ``cancel``
-        the runs not yet started are dropped."""
+        """Wait for the workers to finish; with ``cancel`` (after a Ctrl-C or an error) the
+        runs not yet started are dropped and the running ones interrupted: each writes its
+        checkpoint after its current update and stops."""
+        if cancel:
+            for f in self._futures:
+                f.cancel()  # the ones not started
+            if any(not f.done() for f in self._futures):
+                # the pool's worker processes (a private attribute of ProcessPoolExecutor)
+                for p in list((getattr(self._pool, "_processes", None) or {}).values()):
+                    if p.is_alive():
+                        os.kill(p.pid, signal.SIGINT)
         self._pool.shutdown(wait=True, cancel_futures=cancel)
+        self._futures = []
 
 
 # ---------------------------------------------------------------------------- Ray

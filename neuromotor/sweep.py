@@ -297,7 +297,7 @@ def sweep(
         address: Ray cluster address (None: a local Ray instance sized to the machine).
         device: torch device of the runs (None: CPU; ``"cuda"``: a GPU per run under Ray).
         gpus_per_run: with ``cuda`` under Ray, the share of a GPU each run asks for (default 1).
-        workers: local processes (default: the CPU count).
+        workers: local processes (default: the CPU count; 1 on a GPU).
         progress: a progress bar over the runs.
         log: where one line per finished run goes.
 
@@ -320,6 +320,8 @@ def sweep(
         raise ValueError(f"executor must be one of {EXECUTORS}, got {executor!r}")
     if executor == "local":
         device = resolve_device(device)
+        if workers is None and device.type != "cpu":
+            workers = 1  # one process on the GPU; more share it
     else:
         import torch
 
@@ -355,6 +357,9 @@ def sweep(
             interrupted = _drive(ex, out, todo, results, progress, log, describe_error)
         finally:
             ex.shutdown(cancel=True)
+        for r in todo:  # finished while the others were being stopped
+            if r.name not in results and (out / r.name / METRICS).is_file():
+                results[r.name] = {"status": "done", "metrics": _read_metrics(out / r.name)}
     rows = [_row(r, results.get(r.name)) for r in runs]
     summary = {
         "runs": rows,

@@ -216,6 +216,9 @@ class TrainingInterrupted(Exception):
         )
         self.out_dir, self.episodes, self.signum = out_dir, episodes, signum
 
+    def __reduce__(self):  # picklable, so that a worker process or a Ray task can raise it
+        return (type(self), (self.out_dir, self.episodes, self.signum))
+
 
 # ---------------------------------------------------------------------- building a run
 @dataclass

@@ -370,3 +370,42 @@ def test_reproduce_sends_its_training_runs_to_ray(ray_session, tmp_path):
     assert any("waiting for its worker" in line for line in logs)
     assert not any(line.strip().endswith(": training") for line in logs)  # none trained here
     assert (tmp_path / rp.SUMMARY_MD).is_file()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("executor", ["local", "ray"])
+def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path):
+    """Ctrl-C (SIGINT to the command only), then the same command: the runs resume."""
+    import os
+    import signal
+    import time
+    from pathlib import Path
+
+    if executor == "ray":
+        pytest.importorskip("ray", reason=NO_RAY)
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+    out = tmp_path / "sweep"
+    settings = [s for s in TINY if not s.startswith("episodes=")] + ["episodes=480"]  # 20 updates
+    sets = [a for s in settings for a in ("--set", s)]
+    cmd = [sys.executable, "-m", "neuromotor", "sweep", "--seeds", "0-1", "--executor", executor,
+           "--out", str(out), "--no-progress", *sets]  # fmt: skip
+    runs = [out / r.name for r in sw.plan(override(TrainingConfig.make(), settings), (0, 1))]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    t0 = time.monotonic()
+    while not all((d / "checkpoint.pt").exists() for d in runs):
+        assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
+        assert time.monotonic() - t0 < 400, "no checkpoint within 400 s"
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=300) == 130, proc.stdout.read().decode()[-2000:]
+    rows = _csv(out / sw.SWEEP_CSV)
+    assert {r["status"] for r in rows} <= {"unfinished", "done"} and rows[0]["status"] != "done"
+    stopped = {d: load_checkpoint(d)[1]["loop"] for d in runs if not (d / METRICS).exists()}
+    assert stopped and all(0 < loop["episodes"] < 480 for loop in stopped.values())
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
+    for d, loop in stopped.items():
+        m = json.loads((d / METRICS).read_text())
+        assert m["episodes"] == 480 and m["eval_curve"][0] == loop["eval_curve"][0]
+    assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
