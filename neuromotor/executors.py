@@ -34,6 +34,7 @@ __all__ = [
     "LocalExecutor",
     "RayExecutor",
     "describe_error",
+    "check_reachable",
     "make_executor",
     "require_ray",
     "train_job",
@@ -181,6 +182,27 @@ def ray_task_resources(device: torch.device, gpus_per_run: float | None) -> dict
     return {"num_cpus": 1, "num_gpus": float(share)}
 
 
+def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+    """ValueError unless something listens at a ``host:port`` (or ``ray://host:port``) address.
+
+    Ray itself retries an unreachable address for minutes; this fails at once. ``auto`` and
+    addresses without a port are left to Ray.
+    """
+    import socket
+
+    rest = address.split("://", 1)[-1]
+    host, sep, port = rest.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ValueError(
+            f"cannot reach a Ray cluster at {address!r} ({exc}); start one there with "
+            "'ray start --head' or check the address"
+        ) from None
+
+
 class RayExecutor:
     """One Ray task per training run.
 
@@ -218,7 +240,10 @@ class RayExecutor:
     ) -> None:
         if address is not None and (not isinstance(address, str) or not address.strip()):
             raise ValueError(f"address must be a Ray address such as head:6379, got {address!r}")
-        dev = torch.device(device) if isinstance(device, str) else device
+        try:
+            dev = torch.device(device)
+        except (RuntimeError, TypeError):
+            raise ValueError(f"device must be cpu or cuda, got {device!r}") from None
         if dev.type not in ("cpu", "cuda"):
             raise ValueError(f"Ray runs train on cpu or cuda, got device {str(dev)!r}")
         self.resources = ray_task_resources(dev, gpus_per_run)
@@ -232,13 +257,17 @@ class RayExecutor:
             ship = address is not None if ship_code is None else ship_code
             kwargs = {"include_dashboard": False, "logging_level": "WARNING"}
             if address is not None:
+                check_reachable(address)
                 kwargs["address"] = address
             elif num_cpus is not None:
                 kwargs["num_cpus"] = num_cpus
             if ship:
                 kwargs["runtime_env"] = {"py_modules": [str(Path(__file__).resolve().parent)]}
             t0 = time.perf_counter()
-            ray.init(**kwargs)
+            try:
+                ray.init(**kwargs)
+            except ConnectionError as exc:  # an address with no cluster behind it
+                raise ValueError(f"cannot reach a Ray cluster at {address!r}: {exc}") from None
             self.startup_s = time.perf_counter() - t0
         else:
             self.startup_s = 0.0

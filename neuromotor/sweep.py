@@ -313,7 +313,13 @@ def sweep(
             and the tables were written.
     """
     from .devices import resolve_device
-    from .executors import EXECUTORS, describe_error, make_executor, require_ray
+    from .executors import (
+        EXECUTORS,
+        describe_error,
+        make_executor,
+        ray_task_resources,
+        require_ray,
+    )
     from .training import METRICS
 
     if executor not in EXECUTORS:
@@ -332,9 +338,11 @@ def sweep(
     out = Path(out_dir)
     _check_existing(out, runs)
     if executor == "ray":
+        ray_task_resources(device, gpus_per_run)  # a device index or a bad share: refused now
         require_ray()
+    elif gpus_per_run is not None:
+        raise ValueError("gpus_per_run is for the ray executor")
     varied = [*(a.key for a in grid), "seed"]
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     results: dict[str, dict] = {}
     for r in runs:
@@ -343,7 +351,8 @@ def sweep(
     todo = [r for r in runs if r.name not in results]
     log(f"sweep: {len(runs)} runs, {len(runs) - len(todo)} finished before, {len(todo)} to run")
     interrupted = False
-    if todo:
+    ex = None
+    if todo:  # started before anything is written: a cluster that cannot be reached leaves none
         ex = make_executor(
             executor,
             device=device,
@@ -353,6 +362,8 @@ def sweep(
             progress=False,
         )
         log(f"runs on: {ex.describe()}")
+    out.mkdir(parents=True, exist_ok=True)
+    if ex is not None:
         try:
             interrupted = _drive(ex, out, todo, results, progress, log, describe_error)
         finally:

@@ -184,6 +184,21 @@ def test_executor_options_belong_to_their_kind():
         make_executor("slurm")
 
 
+def test_an_address_without_a_cluster_fails_at_once():
+    import socket
+
+    from neuromotor.executors import check_reachable
+
+    with socket.socket() as s:  # a free port on the loopback, nothing listening
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(ValueError, match=f"cannot reach a Ray cluster at '127.0.0.1:{port}'"):
+        check_reachable(f"127.0.0.1:{port}")
+    with pytest.raises(ValueError, match="cannot reach"):
+        check_reachable(f"ray://127.0.0.1:{port}")
+    check_reachable("auto")  # left to Ray
+
+
 def test_ray_is_not_imported_with_the_package():
     code = (
         "import sys, neuromotor, neuromotor.cli, neuromotor.sweep, neuromotor.executors, "
@@ -249,6 +264,15 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, match)
     err = capsys.readouterr().err
     assert err.startswith("neuromotor: error:") and match in err and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_ray_options_are_checked_before_anything_is_written(tmp_path, monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
+    for device, share, match in [("cuda:1", None, "without an index"), ("cuda", 0, "> 0")]:
+        with pytest.raises(ValueError, match=match):
+            sw.sweep(tmp_path / "s", _base(), (0,), device=device, gpus_per_run=share)
+    assert not (tmp_path / "s").exists()
 
 
 def test_cli_without_ray_names_the_extra(tmp_path, capsys, monkeypatch):
@@ -360,9 +384,11 @@ def test_reproduce_sends_its_training_runs_to_ray(ray_session, tmp_path):
     settings = override(
         rp.ReproduceSettings.quick(),
         {"learning.episodes": 520, "learning.eval_every": 520, "compare.episodes": 520,
-         "bptt.episodes": 16, "generalization.iterations": 2, "generalization.new_targets": 3,
-         "generalization.long_iterations": 3, "generalization.popsize": 4,
-         "floor.iterations": 1, "fault_tolerance.targets": 1},
+         "bptt.episodes": 16, "untrained_targets.n_targets": 4, "generalization.iterations": 2,
+         "generalization.new_targets": 3, "generalization.long_iterations": 3,
+         "generalization.popsize": 4, "generalization.targets_per_circle": 2,
+         "generalization.circle_radii_m": (0.1, 0.06), "fault_tolerance.norms": (1.0, 4.0),
+         "fault_tolerance.targets": 1, "floor.iterations": 1},
     )  # fmt: skip
     logs = []
     summary = rp.reproduce(tmp_path, settings, executor="ray", progress=False, log=logs.append)
@@ -408,4 +434,31 @@ def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path):
     for d, loop in stopped.items():
         m = json.loads((d / METRICS).read_text())
         assert m["episodes"] == 480 and m["eval_curve"][0] == loop["eval_curve"][0]
+    assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
+
+
+@pytest.mark.slow
+def test_sweep_on_an_existing_cluster_by_address(tmp_path):
+    """``--address``: the command joins a running Ray cluster (started here, on this machine)."""
+    import os
+    from pathlib import Path
+
+    pytest.importorskip("ray", reason=NO_RAY)
+    from ray.cluster_utils import Cluster
+
+    root = Path(__file__).resolve().parents[1]
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 2})
+    try:
+        out = tmp_path / "sweep"
+        sets = [a for s in TINY for a in ("--set", s)]
+        proc = subprocess.run(
+            [sys.executable, "-m", "neuromotor", "sweep", "--seeds", "0-1", "--address",
+             cluster.address, "--out", str(out), "--no-progress", *sets],
+            env={**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"},
+            capture_output=True, text=True, timeout=600,
+        )  # fmt: skip
+    finally:
+        cluster.shutdown()
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert f"cluster {cluster.address}" in proc.stdout
     assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]

@@ -56,6 +56,10 @@ def plot_sweep(rows: list[dict], keys: list[str], path: str | Path) -> None:
             ax.legend(fontsize=7)
         if numeric and min(nums) > 0 and max(nums) >= 10 * min(nums):
             ax.set_xscale("log")
+        elif numeric and all(n == int(n) for n in nums):
+            from matplotlib.ticker import MaxNLocator
+
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
         if not numeric:
             ax.set_xticks(range(len(order)), order, rotation=30, ha="right", fontsize=7)
         if done and min(r["final_error_mm"] for r in done) > 0:
