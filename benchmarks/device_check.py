@@ -193,17 +193,17 @@ def device_vs_cpu(device, tiny: bool, updates: int, log) -> dict:
     config = override(TrainingConfig.make(), changes)
     runs = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for d in (device, torch.device("cpu")):
+        for name, d in (("device", device), ("cpu", torch.device("cpu"))):
             t0 = time.perf_counter()
-            m = train(config, Path(tmp) / str(d).replace(":", "_"), progress=False, figures=False,
-                      device=d)  # fmt: skip
-            runs[str(d)] = {
+            m = train(config, Path(tmp) / name, progress=False, figures=False, device=d)
+            runs[name] = {
+                "device": str(d),
                 "mean_error_mm": m["mean_error_mm"],
                 "final_error_mm": m["final_error_mm"],
                 "error_curve_mm": m["error_curve_mm"],
                 "wall_time_s": time.perf_counter() - t0,
             }
-    a, b = runs[str(device)], runs["cpu"]
+    a, b = runs["device"], runs["cpu"]
     out = {
         "episodes": config.episodes,
         "seed": config.seed,

@@ -447,18 +447,21 @@ def test_sweep_on_an_existing_cluster_by_address(tmp_path):
     from ray.cluster_utils import Cluster
 
     root = Path(__file__).resolve().parents[1]
-    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 2})
+    cluster = Cluster(
+        initialize_head=True, head_node_args={"num_cpus": 2, "node_ip_address": "127.0.0.1"}
+    )
+    address = cluster.address
     try:
         out = tmp_path / "sweep"
         sets = [a for s in TINY for a in ("--set", s)]
         proc = subprocess.run(
             [sys.executable, "-m", "neuromotor", "sweep", "--seeds", "0-1", "--address",
-             cluster.address, "--out", str(out), "--no-progress", *sets],
+             address, "--out", str(out), "--no-progress", *sets],
             env={**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"},
             capture_output=True, text=True, timeout=600,
         )  # fmt: skip
     finally:
         cluster.shutdown()
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert f"cluster {cluster.address}" in proc.stdout
+    assert f"cluster {address}" in proc.stdout and address.startswith("127.0.0.1:")
     assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
