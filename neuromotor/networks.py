@@ -355,16 +355,18 @@ class _PreparationStage:
             steps = noise.shape[0]
         steps = _check_count("steps", PREPARATION_STEPS if steps is None else steps)
         a = self.alpha
-        drive_u = u @ B.T + b  # B_p u + b_p, constant over the preparation
+        # eq. (7) as x_t = (1 - a) x_{t-1} + (a J_p) r_{t-1} + c_t with the constant part
+        # c_t = a (B_p u + b_p [+ gamma_t]) (+ gamma_t outside the factor, eq. (12) as written)
+        # formed for all t at once: two operations per step besides tanh
+        c = a * torch.addmm(b, u, B.T)  # (batch, N): a (B_p u + b_p)
+        if noise is not None:
+            c = c + (a * noise if self.noise_in_drive else noise)  # (steps, batch, N)
+        aJT = (a * J.T).contiguous()
         x = torch.zeros(u.shape[0], self.n_neurons, dtype=J.dtype, device=J.device)
         xs = [x]
         for t in range(steps):
-            drive = torch.addmm(drive_u, torch.tanh(x), J.T)  # J_p r_{t-1} + B_p u + b_p, eq. (8)
-            if noise is not None and self.noise_in_drive:
-                drive = drive + noise[t]  # gamma_t inside the dt/tau factor (default)
-            x = (1.0 - a) * x + a * drive  # eq. (7)
-            if noise is not None and not self.noise_in_drive:
-                x = x + noise[t]  # eq. (12) as written
+            c_t = c if noise is None else c[t]
+            x = torch.addmm(torch.add(c_t, x, alpha=1.0 - a), torch.tanh(x), aJT)  # eqs. (7)-(8)
             if record:
                 xs.append(x)
         return torch.stack(xs) if record else x
@@ -410,11 +412,16 @@ class _ExecutionStage:
         x = _check_tensor(x0, "x0", (None, self.n_neurons), J)
         steps = _check_count("steps", steps)
         a = self.alpha
+        ab, aJT, VT = (
+            a * b,
+            (a * J.T).contiguous(),
+            V.T.contiguous(),
+        )  # eq. (9) as (1 - a) x + (a J_e) r + a b_e
         xs, zs = [x], []
         for _ in range(steps):
             r = torch.tanh(x)  # eq. (10)
-            zs.append(torch.clamp(r @ V.T, 0.0, 1.0))  # eq. (11), clipped: z_k from x_e[k]
-            x = (1.0 - a) * x + a * torch.addmm(b, r, J.T)  # eq. (9)
+            zs.append(torch.clamp(r @ VT, 0.0, 1.0))  # eq. (11), clipped: z_k from x_e[k]
+            x = torch.addmm(torch.add(ab, x, alpha=1.0 - a), r, aJT)  # eq. (9)
             if record:
                 xs.append(x)
         return (torch.stack(xs) if record else None), torch.stack(zs)

@@ -45,7 +45,7 @@ from .learning.node_perturbation import (
     RunningBaseline,
 )
 from .networks import ExecutionInit, ExecutionRNN, OneRNN, PreparationInit, PreparationRNN
-from .plant.arm import Arm
+from .plant.arm import Arm, fast_compile_options
 from .plant.muscle import CompliantTendon, RigidTendon
 from .rollout import Reacher
 from .task import CenterOutTask
@@ -113,9 +113,11 @@ class TrainingConfig:
             ``x_e(0)`` is optimized directly through the plant, starting from the learned one
             (``floor.optimize_initial_states``; 0 skips it): the error the fixed execution
             network allows near what was learned.
-        compile_plant: ``Arm.compile()`` the plant step for the unrecorded rollouts (training
-            and evaluation): compiling takes ~30 s per batch size, then a rollout of 264
-            episodes runs ~3x faster on a 2-core CPU (falls back to eager mode on failure).
+        compile_plant: compile the plant for the learner's rollouts with the fastest measured
+            options for its batch (``plant.arm.fast_compile_options``: batch-last for node
+            perturbation's 520 episodes, 10-step chunks for BPTT). The first compilation takes
+            tens of seconds, later processes load it from the cache (``plant/compile_cache.py``)
+            in seconds; falls back to eager mode on failure.
     """
 
     learner: NodePerturbationConfig | BPTTConfig = field(
@@ -258,6 +260,16 @@ def _stream_seed(seed: int, stream: int) -> int:
     return int(np.random.SeedSequence([seed, stream]).generate_state(1, np.uint64)[0] >> 1)
 
 
+def _rollout_batch(learner, n_targets: int) -> int:
+    """Episodes per plant rollout of a learner (one update's batch)."""
+    if isinstance(learner, BPTTConfig):
+        return learner.repeats * n_targets
+    if learner.sequential:
+        return 1
+    extra = n_targets if isinstance(learner.baseline, NoiseFreeBaseline) else 0
+    return n_targets * learner.noise_draws + extra
+
+
 def build(config: TrainingConfig, device: str | torch.device | None = None) -> Setup:
     """Plant, task, networks (initialized from the seed) and the reacher of a configuration.
 
@@ -268,9 +280,10 @@ def build(config: TrainingConfig, device: str | torch.device | None = None) -> S
     """
     device = torch.device("cpu") if device is None else torch.device(device)
     arm = Arm(tendon=CompliantTendon() if config.compliant_tendon else RigidTendon()).to(device)
-    if config.compile_plant:
-        arm.compile()
     task = CenterOutTask(arm.kinematics)
+    if config.compile_plant:  # the fastest measured path for the learner's rollouts
+        batch = _rollout_batch(config.learner, len(task.target_names))
+        arm.compile(**fast_compile_options(batch, requires_grad=config.method == "bptt"))
     exec_net = ExecutionRNN(config.exec_init, generator=config.seed)
     prep = PreparationRNN(
         config.prep_init,

@@ -232,34 +232,94 @@ def monomial_coefficients(basis: ChebyshevBasis2D, coef: np.ndarray) -> np.ndarr
     return np.einsum("ijm,ip,jr->prm", dense, A1, A2)
 
 
-def powers(s: torch.Tensor, degree: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """``s^p`` and ``p s^(p-1)`` for p = 0..degree, shape (..., degree + 1), in two pow ops."""
-    p = torch.arange(degree + 1, dtype=s.dtype, device=s.device)
-    P = s.unsqueeze(-1) ** p
-    dP = p * s.unsqueeze(-1) ** (p - 1).clamp(min=0)
+_EXPONENTS: dict = {}
+
+
+def _exponents(degree: int, like: torch.Tensor, batch_last: bool) -> torch.Tensor:
+    """Cached exponents ``p = 1..degree`` as a tensor shaped for the layout."""
+    key = (degree, like.dtype, like.device, batch_last)
+    hit = _EXPONENTS.get(key)
+    if hit is None:
+        p = torch.arange(1, degree + 1, dtype=like.dtype, device=like.device)
+        hit = _EXPONENTS[key] = p[:, None] if batch_last else p
+    return hit
+
+
+def powers(
+    s: torch.Tensor, degree: int, batch_last: bool = False
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """``s^p`` and ``p s^(p-1)`` for p = 0..degree, by repeated products.
+
+    The one polynomial evaluator of the plant, for both tensor layouts, eager and compiled.
+
+    Args:
+        s: (..., batch) scaled variable(s).
+        degree: highest power (>= 1).
+        batch_last: put the new power axis last (False: ``(..., degree + 1)``) or just before
+            the last, batch axis (True: ``(..., degree + 1, batch)``).
+
+    Returns:
+        P and dP, each with the power axis added. Eager: one ``cumprod`` over copies of s (a
+        ``pow`` by a tensor exponent costs a libm call per element); under ``torch.compile``:
+        the same products unrolled, which Inductor fuses into their consumer. Both multiply
+        ``s`` in the same order, so they round alike.
+    """
+    dim = -2 if batch_last else -1
+    if torch.compiler.is_compiling():
+        P = [torch.ones_like(s), s]
+        for _ in range(2, degree + 1):
+            P.append(P[-1] * s)
+        P = torch.stack(P, dim)
+    else:
+        x = s.unsqueeze(dim)
+        P = torch.cat(
+            [
+                torch.ones_like(x),
+                x.expand(*s.shape[:-1], degree, s.shape[-1])
+                if batch_last
+                else x.expand(*s.shape, degree),
+            ],
+            dim,
+        ).cumprod(dim)
+    lower = P.narrow(dim, 0, degree)  # s^(p-1), p = 1..degree
+    dP = torch.cat(
+        [torch.zeros_like(lower.narrow(dim, 0, 1)), lower * _exponents(degree, s, batch_last)], dim
+    )
     return P, dP
 
 
 def contract(
-    P1: torch.Tensor, dP1: torch.Tensor, P2: torch.Tensor, dP2: torch.Tensor, C: torch.Tensor
+    P1: torch.Tensor,
+    dP1: torch.Tensor,
+    P2: torch.Tensor,
+    dP2: torch.Tensor,
+    C: torch.Tensor,
+    batch_last: bool = False,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``f = sum_ij C_ijm P1_i P2_j`` and its derivatives through ``dP1`` and ``dP2``.
 
     Args:
-        P1, dP1: (..., I) factor features of the first variable and their derivatives.
-        P2, dP2: (..., J) factor features of the second variable and their derivatives.
+        P1, dP1: (batch, I) factor features of the first variable and their derivatives
+            ((I, batch) with ``batch_last``).
+        P2, dP2: (batch, J) factor features of the second variable (or (J, batch)).
         C: (I, J, M) coefficients.
+        batch_last: the layout of the factors and of the results.
 
     Returns:
-        f (..., M), df/dx1 (..., M), df/dx2 (..., M).
+        f, df/dx1, df/dx2: each (batch, M) (or (M, batch)). The three tensor products are
+        formed at once and contracted with ``C`` in one matrix product.
     """
     I, J, M = C.shape
-    flat = C.reshape(I, J * M)
-    A = (P1 @ flat).unflatten(-1, (J, M))  # (..., J, M)
-    dA = (dP1 @ flat).unflatten(-1, (J, M))
-    f = (A * P2.unsqueeze(-1)).sum(-2)
-    d2 = (A * dP2.unsqueeze(-1)).sum(-2)
-    d1 = (dA * P2.unsqueeze(-1)).sum(-2)
+    if batch_last:  # (I, 3, B) x (J, 3, B) -> (I J, 3 B), then (M, I J) @ that
+        A = torch.stack([P1, dP1, P1], 1)
+        Bf = torch.stack([P2, P2, dP2], 1)
+        X = (A.unsqueeze(1) * Bf.unsqueeze(0)).flatten(0, 1).flatten(1)
+        out = (C.reshape(I * J, M).T @ X).unflatten(1, (3, -1))
+        return out[:, 0], out[:, 1], out[:, 2]
+    A = torch.stack([P1, dP1, P1])  # (3, B, I)
+    Bf = torch.stack([P2, P2, dP2])  # (3, B, J)
+    X = (A.unsqueeze(-1) * Bf.unsqueeze(-2)).flatten(-2)  # (3, B, I J)
+    f, d1, d2 = (X @ C.reshape(I * J, M)).unbind(0)
     return f, d1, d2
 
 
@@ -276,9 +336,12 @@ def evaluate_monomial(
     Returns:
         f (..., M) and df/dq (..., M, 2), per rad.
     """
-    s1 = (q[..., 0] - basis.center_rad[0]) / basis.half_width_rad[0]
-    s2 = (q[..., 1] - basis.center_rad[1]) / basis.half_width_rad[1]
+    lead = q.shape[:-1]
+    q = q.reshape(-1, 2)
+    s1 = (q[:, 0] - basis.center_rad[0]) / basis.half_width_rad[0]
+    s2 = (q[:, 1] - basis.center_rad[1]) / basis.half_width_rad[1]
     P1, dP1 = powers(s1, C.shape[0] - 1)
     P2, dP2 = powers(s2, C.shape[1] - 1)
     f, d1, d2 = contract(P1, dP1, P2, dP2, C)
-    return f, torch.stack([d1 / basis.half_width_rad[0], d2 / basis.half_width_rad[1]], -1)
+    df = torch.stack([d1 / basis.half_width_rad[0], d2 / basis.half_width_rad[1]], -1)
+    return f.reshape(*lead, -1), df.reshape(*lead, *df.shape[1:])

@@ -15,16 +15,42 @@ import torch
 from torch import nn
 
 from . import _batch_last
+from .compile_cache import use_persistent_cache
 from .geometry import MuscleGeometry
 from .integrators import Integrator, SemiImplicitEuler
 from .kinematics import HandKinematics
 from .muscle import MuscleForces, RigidTendon, ThelenMuscles
 from .skeleton import Skeleton
 
-__all__ = ["Arm", "ArmState", "Observation", "Trajectory", "LAYOUTS"]
+__all__ = ["Arm", "ArmState", "Observation", "Trajectory", "LAYOUTS", "fast_compile_options"]
 
 LAYOUTS = ("batch-first", "batch-last")
 """Tensor layouts of the compiled rollout (`Arm.compile`)."""
+
+
+def fast_compile_options(batch_size: int, requires_grad: bool = False) -> dict:
+    """The measured fastest ``Arm.compile`` options for rollouts of ``batch_size`` (rigid tendon).
+
+    From ``benchmarks/plant_throughput.py`` on a 2-core x86-64 CPU, one thread
+    (docs/performance.md): without gradients the batch-last layout wins from a few dozen
+    samples on (at 520, node perturbation's batch, about 2.5x the batch-first step) and one
+    step per compiled call is enough there; with gradients at small batch (BPTT's 8 episodes)
+    the per-call overhead dominates, so 10 steps are compiled per call, batch-first.
+
+    Args:
+        batch_size: samples per rollout.
+        requires_grad: whether the rollouts are differentiated (BPTT).
+
+    Returns:
+        keyword arguments of :meth:`Arm.compile`.
+    """
+    if int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+    if requires_grad and batch_size < 64:
+        return {"chunk_steps": 10, "layout": "batch-first"}
+    if batch_size < Arm.EAGER_BATCH_LAST_MIN:
+        return {"chunk_steps": 10, "layout": "batch-first"}
+    return {"chunk_steps": 1, "layout": "batch-last"}
 
 
 @dataclass(frozen=True)
@@ -40,7 +66,7 @@ class _Compiled:
 def _axpy(x, d, h):
     if x is None or d is None:
         return x
-    return x + h * d
+    return torch.add(x, d, alpha=h)
 
 
 @dataclass(frozen=True)
@@ -63,15 +89,23 @@ class ArmState:
     def axpy(self, d: ArmState, h: float) -> ArmState:
         """``self + h * d`` field by field (``d`` holds time derivatives)."""
         return ArmState(
-            q=self.q + h * d.q,
-            qd=self.qd + h * d.qd,
-            activation=self.activation + h * d.activation,
+            q=torch.add(self.q, d.q, alpha=h),
+            qd=torch.add(self.qd, d.qd, alpha=h),
+            activation=torch.add(self.activation, d.activation, alpha=h),
             fiber_length=_axpy(self.fiber_length, d.fiber_length, h),
         )
 
     def replace(self, **changes) -> ArmState:
         """A copy with some fields replaced."""
-        return dataclasses.replace(self, **changes)
+        if not changes.keys() <= _STATE_FIELDS:
+            return dataclasses.replace(self, **changes)  # raises on the unknown field
+        get = changes.get
+        return ArmState(
+            get("q", self.q),
+            get("qd", self.qd),
+            get("activation", self.activation),
+            get("fiber_length", self.fiber_length),
+        )
 
     def detach(self) -> ArmState:
         """A copy cut from the autograd graph."""
@@ -85,6 +119,9 @@ class ArmState:
     @property
     def batch_size(self) -> int:
         return self.q.shape[0]
+
+
+_STATE_FIELDS = frozenset(("q", "qd", "activation", "fiber_length"))
 
 
 @dataclass(frozen=True)
@@ -132,6 +169,10 @@ class Trajectory:
     final_state: ArmState
 
 
+def _fields(s: ArmState) -> tuple:
+    return s.q, s.qd, s.activation, s.fiber_length
+
+
 class Arm(nn.Module):
     """A differentiable 2-DOF, 9-muscle arm in the sagittal plane.
 
@@ -147,6 +188,10 @@ class Arm(nn.Module):
         kinematics: hand kinematics (fitted to packaged data by default).
         skeleton: rigid-body dynamics (fitted to packaged data by default).
     """
+
+    EAGER_BATCH_LAST_MIN = 16
+    """Batch size from which the eager record-free rollout runs batch-last (measured:
+    docs/performance.md); below it the batch-first step has fewer operations."""
 
     def __init__(
         self,
@@ -198,10 +243,13 @@ class Arm(nn.Module):
         """Use a ``torch.compile``'d step for ``rollout(..., record=False)``.
 
         The step (or ``chunk_steps`` consecutive steps, unrolled) is compiled by TorchInductor
-        on first use, per batch size and dtype; that takes tens of seconds on a laptop CPU and
-        then removes most of eager mode's per-operation overhead. If compilation fails (no C++
-        compiler, unsupported backend) the arm falls back to eager mode with a warning.
-        Recorded rollouts always run eagerly.
+        on first use, per batch size and dtype; that takes tens of seconds on a laptop CPU the
+        first time and then removes most of eager mode's per-operation overhead. The compiled
+        kernels are kept in a folder that outlives the process (``plant/compile_cache.py``:
+        ``~/.cache/neuromotor/inductor`` by default), so a later process compiles the same
+        step in seconds. If compilation fails (no C++ compiler, unsupported backend) the arm
+        falls back to eager mode with a one-line warning. Recorded rollouts always run eagerly.
+        :func:`fast_compile_options` gives the measured fastest options for a batch size.
 
         Args:
             chunk_steps: steps per compiled call (>= 1); more amortizes the call overhead at
@@ -210,11 +258,11 @@ class Arm(nn.Module):
                 kernels, and so the numbers, are the same; the per-call overhead falls, which
                 roughly halves the time of a batch-1 rollout (docs/performance.md), and the
                 first compilation takes longer.
-            layout: ``"batch-first"`` compiles the arm's own step; ``"batch-last"`` compiles
-                the same step computed on (features, batch) tensors (``plant/_batch_last.py``),
-                whose CPU kernels run along the batch: several times faster at large batch, equal
-                to the batch-first step to rounding. It needs the rigid tendon and the
-                semi-implicit Euler integrator.
+            layout: ``"batch-first"`` compiles the arm's step on (batch, features) tensors;
+                ``"batch-last"`` compiles the same step, the same code, on (features, batch)
+                tensors (``plant/_batch_last.py``), whose CPU kernels run along the batch:
+                several times faster at large batch, equal to the batch-first step to
+                rounding. It needs the library's own muscle, geometry and skeleton classes.
             compile_options: passed to ``torch.compile`` (e.g. ``mode="max-autotune"``); an
                 ``options`` dict is merged with ``cpp_wrapper``.
 
@@ -227,32 +275,37 @@ class Arm(nn.Module):
             raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
         if layout == "batch-last" and not _batch_last.supports(self):
             raise ValueError(
-                "layout='batch-last' needs the rigid tendon and the semi-implicit Euler "
-                f"integrator, got {type(self.tendon).__name__} and "
-                f"{type(self.integrator).__name__}"
+                "layout='batch-last' needs the library's RigidTendon or CompliantTendon and its "
+                "own ThelenMuscles, MuscleGeometry and Skeleton classes, got "
+                + ", ".join(
+                    type(m).__name__
+                    for m in (self.tendon, self.muscles, self.geometry, self.skeleton)
+                )
             )
         K = int(chunk_steps)
+        use_persistent_cache()  # compiled kernels outlive the process (plant/compile_cache.py)
         if cpp_wrapper:
             compile_options["options"] = {**compile_options.get("options", {}), "cpp_wrapper": True}
 
-        if layout == "batch-first":
+        last = layout == "batch-last"
 
-            def chunk(q, qd, a, l_m, u):
-                s = ArmState(q, qd, a, l_m)
-                for k in range(K):
-                    s = self._step(s, u[k])[0]
-                return s.q, s.qd, s.activation, s.fiber_length
-
-        else:  # (2, B), (2, B), (M, B) state and (K, M, B) excitations
-
-            def chunk(q, qd, a, l_m, u):
-                for k in range(K):
-                    q, qd, a = _batch_last.step(self, q, qd, a, u[k])
-                return q, qd, a, l_m
+        def chunk(q, qd, a, l_m, u):  # batch-last: (2, B), (2, B), (M, B), (M, B), (K, M, B)
+            s = ArmState(q, qd, a, l_m)
+            for k in range(K):
+                s = self._step(s, u[k], last)[0]
+            return s.q, s.qd, s.activation, s.fiber_length
 
         fast = torch.compile(chunk, dynamic=False, **compile_options)
         self._compiled = _Compiled(K, layout, fast, chunk)
         return self
+
+    def _batch_last_rollout(self, state: ArmState, u: torch.Tensor) -> ArmState:
+        """The eager record-free rollout on (features, batch) tensors (the same step)."""
+        s = ArmState(*(None if x is None else x.T.contiguous() for x in _fields(state)))
+        u_t = u.transpose(1, 2).contiguous()
+        for t in range(u.shape[0]):
+            s = self._step(s, u_t[t], True)[0]
+        return ArmState(*(None if x is None else x.T.contiguous() for x in _fields(s)))
 
     @contextlib.contextmanager
     def eager(self):
@@ -273,7 +326,7 @@ class Arm(nn.Module):
         s = (state.q, state.qd, state.activation, state.fiber_length)
         last = c.layout == "batch-last"
         if last:  # to (features, batch), and the excitations to (T, M, B)
-            s = (*(x.T.contiguous() for x in s[:3]), s[3])
+            s = tuple(None if x is None else x.T.contiguous() for x in s)
             u_run = u.transpose(1, 2).contiguous()
         else:
             u_run = u
@@ -284,13 +337,17 @@ class Arm(nn.Module):
             except Exception as exc:  # noqa: BLE001 - any compiler failure falls back
                 import warnings
 
-                warnings.warn(f"torch.compile failed ({exc!r}); running eagerly", stacklevel=2)
+                first = (str(exc).strip().splitlines() or [""])[0][:200]
+                warnings.warn(
+                    f"torch.compile failed ({type(exc).__name__}: {first}); running eagerly",
+                    stacklevel=2,
+                )
                 self._compiled = dataclasses.replace(c, fast=c.eager)
                 fast = c.eager
                 continue
             t += K
         if last:
-            s = (*(x.T.contiguous() for x in s[:3]), s[3])
+            s = tuple(None if x is None else x.T.contiguous() for x in s)
         state = ArmState(*s)
         for k in range(t, T):  # the remainder, eagerly
             state = self._step(state, u[k])[0]
@@ -350,37 +407,55 @@ class Arm(nn.Module):
         by its tendon object (see :meth:`step`), not by the mechanical integrator. The
         fibre velocity is in the observation.
         """
+        return self._derivative(state, u)
+
+    def _derivative(
+        self, state: ArmState, u: torch.Tensor, batch_last: bool = False
+    ) -> tuple[ArmState, Observation]:
+        """`derivative` in either layout: (batch, features) tensors, or (features, batch) ones
+        with ``batch_last`` (the compiled batch-last step); the same code for both."""
         q, qd, a = state.q, state.qd, state.activation
-        # geometry: lengths and moment arms, eqs. (4)-(5)
-        L_mt, R = self.geometry.length_and_moment_arms(q)
-        v_mt = -(R @ qd.unsqueeze(-1)).squeeze(-1)  # eq. (4): L_dot = -R qd
+        muscles = _batch_last.LaneMuscles(self.muscles) if batch_last else self.muscles
+        # geometry: lengths and moment arms R = -dL/dq, eqs. (4)-(5)
+        L_mt, dL1, dL2 = self.geometry._lengths_and_gradient(q, batch_last)
+        if batch_last:  # dL (2, M, B)
+            dL = torch.stack([dL1, dL2])
+            v_mt = (dL * qd.unsqueeze(1)).sum(0)  # eq. (4): L_dot = -R qd
+        else:  # dL (B, 2, M)
+            dL = torch.stack([dL1, dL2], 1)
+            v_mt = (dL * qd.unsqueeze(-1)).sum(1)
         # activation dynamics, eq. (1)
-        da = self.muscles.activation_rate(u, a)
+        da = muscles.activation_rate(u, a)
         # muscle force, eqs. (2)-(3)
-        mf: MuscleForces = self.tendon.forces(self.muscles, a, state.fiber_length, L_mt, v_mt)
-        # joint torques, eq. (5)
-        tau = (R.transpose(-1, -2) @ mf.tendon_force_N.unsqueeze(-1)).squeeze(-1)
+        mf: MuscleForces = self.tendon.forces(muscles, a, state.fiber_length, L_mt, v_mt)
+        F = mf.tendon_force_N
+        # joint torques, eq. (5): tau = R^T F
+        if batch_last:
+            tau = -(dL * F.unsqueeze(0)).sum(1)
+        else:
+            tau = -(dL * F.unsqueeze(1)).sum(-1)
         # skeleton dynamics, eq. (6)
-        qdd = self.skeleton.acceleration(q, qd, tau)
+        qdd = self.skeleton._acceleration(q, qd, tau, batch_last)
         d = ArmState(q=qd, qd=qdd, activation=da, fiber_length=None)
-        obs = Observation(
-            L_mt, v_mt, mf.fiber_length_m, mf.fiber_velocity_mps, mf.tendon_force_N, tau
-        )
+        obs = Observation(L_mt, v_mt, mf.fiber_length_m, mf.fiber_velocity_mps, F, tau)
         return d, obs
 
-    def _step(self, state: ArmState, u: torch.Tensor) -> tuple[ArmState, Observation]:
+    def _step(
+        self, state: ArmState, u: torch.Tensor, batch_last: bool = False
+    ) -> tuple[ArmState, Observation]:
         h = self.dt / self.substeps
         obs0 = None
         for _ in range(self.substeps):
-            nxt, obs = self.integrator.step(lambda s: self.derivative(s, u), state, h)
+            nxt, obs = self.integrator.step(lambda s: self._derivative(s, u, batch_last), state, h)
             if self.tendon.has_state:
                 # operator splitting: the stiff fibre ODE takes the tendon's own (linearly
                 # implicit) update over the step, with a held at its start value and l_MT moving
                 # along the chord from L(q_n) to L(q_n+1)
-                L_next = self.geometry.length(nxt.q)
+                muscles = _batch_last.LaneMuscles(self.muscles) if batch_last else self.muscles
+                L_next = self.geometry._lengths_and_gradient(nxt.q, batch_last)[0]
                 L_now = obs.musculotendon_length_m
                 l_m = self.tendon.advance_fiber_length(
-                    self.muscles,
+                    muscles,
                     state.activation,
                     state.fiber_length,
                     L_now,
@@ -441,6 +516,8 @@ class Arm(nn.Module):
         if not record:
             if self._compiled is not None:
                 return self._compiled_rollout(state, u)
+            if state.batch_size >= self.EAGER_BATCH_LAST_MIN and _batch_last.supports(self):
+                return self._batch_last_rollout(state, u)
             for t in range(u.shape[0]):
                 state = self._step(state, u[t])[0]
             return state

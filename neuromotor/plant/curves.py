@@ -127,7 +127,7 @@ class ThelenCurves:
 
 def active_force_length(l_norm: torch.Tensor, c: ThelenCurves) -> torch.Tensor:
     """f_L(l~) = exp(-(l~ - 1)^2 / gamma). ``l_norm``: normalized fibre length."""
-    return torch.exp(-((l_norm - 1.0) ** 2) / c.kshape_active)
+    return torch.exp(torch.square(l_norm - 1.0) * (-1.0 / c.kshape_active))
 
 
 def active_force_length_derivative(l_norm: torch.Tensor, c: ThelenCurves) -> torch.Tensor:
@@ -139,7 +139,7 @@ def passive_force_length(l_norm: torch.Tensor, c: ThelenCurves) -> torch.Tensor:
     """f_PE(l~) = (exp(k_PE (l~ - 1) / eps0_M) - 1) / (exp(k_PE) - 1) for l~ > 1, else 0."""
     x = torch.clamp(l_norm - 1.0, min=0.0)
     k = c.kshape_passive
-    return torch.expm1(k * x / c.fiber_strain_at_max_isometric_force) / math.expm1(k)
+    return torch.expm1(x * (k / c.fiber_strain_at_max_isometric_force)) * (1.0 / math.expm1(k))
 
 
 def passive_force_length_derivative(l_norm: torch.Tensor, c: ThelenCurves) -> torch.Tensor:
@@ -229,10 +229,16 @@ def force_velocity(v_norm: torch.Tensor, a: torch.Tensor, c: ThelenCurves) -> to
     Returns:
         (...) f_V >= 0, with f_V(0) = 1.
     """
-    k, c_ecc, fv_thr, _, slope_ecc, v_thr = _fv_constants(a, c)
-    zero = torch.zeros_like(v_norm)
-    v_con = torch.maximum(torch.minimum(v_norm, zero), -k)
-    v_ecc = torch.minimum(torch.clamp(v_norm, min=0.0), v_thr)
-    fv = (k + v_con) / (k - v_con / c.af)  # concentric, 0 at v~ = -k, 1 at v~ = 0
-    fv = fv + (v_ecc * c.flen + k * c_ecc) / (v_ecc + k * c_ecc) - 1.0  # eccentric, 1 at 0
-    return fv + torch.clamp(v_norm - v_thr, min=0.0) / slope_ecc  # linear beyond threshold
+    # the constants of _fv_constants with k factored out: v_thr = k v1, slope_ecc = k s1
+    c_ecc = (c.flen - 1.0) / (2.0 + 2.0 / c.af)  # Thelen eq. (7)
+    fv_thr = c.fv_linear_extrapolation_threshold * c.flen
+    v1 = c_ecc * (fv_thr - 1.0) / (c.flen - fv_thr)
+    s1 = c_ecc * (c.flen - 1.0) / (c.flen - fv_thr) ** 2
+    k = 0.25 + 0.75 * a  # Thelen eq. (6), in V_max l_opt / s
+    v_con = torch.maximum(v_norm.clamp(max=0.0), -k)
+    fv = (k + v_con) / (k - v_con * (1.0 / c.af))  # concentric, 0 at v~ = -k, 1 at v~ = 0
+    v_thr = k * v1
+    v_ecc = torch.minimum(v_norm.clamp(min=0.0), v_thr)
+    # eccentric, (v Flen + k c) / (v + k c) - 1 (0 at v~ = 0), then linear beyond the threshold
+    fv = fv + v_ecc * (c.flen - 1.0) / (v_ecc + k * c_ecc)
+    return fv + (v_norm - v_thr).clamp(min=0.0) / (k * s1)

@@ -35,7 +35,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from ._basis import ChebyshevBasis2D, evaluate_monomial, fit_linear, monomial_coefficients
+from ._basis import ChebyshevBasis2D, contract, fit_linear, monomial_coefficients, powers
+from ._cache import per_dtype
 from .data import read_csv
 from .muscle import MUSCLE_NAMES
 
@@ -344,45 +345,133 @@ class MuscleGeometry(nn.Module):
             "coef_monomial", torch.tensor(monomial_coefficients(self._basis, coef))
         )
 
+    def _consts(self, like: torch.Tensor) -> dict:
+        """The buffers cast to ``like``'s dtype and device, with derived constants (cached)."""
+
+        def build():
+            f = {"dtype": like.dtype, "device": like.device}
+            basis = self._basis
+            c = {
+                "C": self.coef_monomial.to(**f),
+                "centre": torch.tensor(basis.center_rad, **f),
+                "inv_half_width": 1.0 / torch.tensor(basis.half_width_rad, **f),
+            }
+            if self._extras:
+                Ce = self.extra_coef.to(**f)
+                joint = self.extra_joint.to(**f)
+                # which features have a derivative: the hinges; the jump steps only when
+                # fit.jump_in_moment_arm (otherwise the jump is a path discontinuity that applies
+                # no torque, as in OpenSim)
+                # the features whose derivative enters the moment arms: the hinges; the jump
+                # steps only with fit.jump_in_moment_arm (otherwise the jump is a path
+                # discontinuity that applies no torque, as in OpenSim)
+                active = [
+                    e
+                    for e, feature in enumerate(self._extras)
+                    if isinstance(feature, _SoftHinge) or self.fit.jump_in_moment_arm
+                ]
+                c["extra_coef"] = Ce
+                c["extra_coef_T"] = Ce.T.contiguous()
+                # (E_active, M) coefficients of the active features' derivatives in dL/dq_j;
+                # None where none acts on joint j
+                for j in range(2):
+                    D = (Ce * joint[:, j : j + 1])[active]
+                    used = any(self._extras[e].joint == j for e in active)
+                    c[f"extra_grad_{j}"] = D if used else None
+                    c[f"extra_grad_{j}_T"] = D.T.contiguous() if used else None
+                for name in (
+                    "step_start_rad",
+                    "step_width_rad",
+                    "hinge_knot_rad",
+                    "hinge_width_rad",
+                    "hinge_power",
+                ):
+                    c[name] = getattr(self, name).to(**f)
+                c["inv_step_width"] = 1.0 / c["step_width_rad"]
+                c["inv_hinge_width"] = 1.0 / c["hinge_width_rad"]
+                c["hinge_power_m1"] = c["hinge_power"] - 1.0
+            return c
+
+        return per_dtype(self, like, build)
+
     def _extra_values(
-        self, q: torch.Tensor, batch_last: bool = False
+        self, q: torch.Tensor, batch_last: bool = False, k: dict | None = None
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """All extra features at once: values and derivatives along their joint.
 
-        ``q`` is (..., 2) and the results (..., E); with ``batch_last`` (the compiled batch-last
-        step) ``q`` is (2, B) and the results (E, B).
+        ``q`` is (B, 2) and the values (B, E); with ``batch_last`` ``q`` is (2, B) and the values
+        (E, B). The derivatives are those of the features that enter the moment arms (the
+        hinges, and the jump steps only with ``fit.jump_in_moment_arm``), in feature order.
         """
-        axis = 0 if batch_last else -1
+        k = self._consts(q) if k is None else k
 
-        def joint(j):  # the joint angle of each feature, on the features' axis
-            return q[j] if batch_last else q[..., j]
+        def joint(j):  # joint angle j, broadcast against the per-feature constants
+            return q[j : j + 1] if batch_last else q[:, j : j + 1]
 
-        def const(x):  # a per-feature constant, broadcast along that axis
-            x = x.to(q.dtype)
+        def const(x):  # a per-feature constant on the features' axis
             return x[:, None] if batch_last else x
 
         vals, ders = [], []
         if self._step_joints:
-            width = const(self.step_width_rad)
-            t = (joint(self._step_joints) - const(self.step_start_rad)) / width
-            # outside (1e-3, 1 - 1e-3) the step is flat to below 1e-400: the clamp loses nothing
+            (j,) = set(self._step_joints)
+            t = (joint(j) - const(k["step_start_rad"])) * const(k["inv_step_width"])
+            # Outside (1e-3, 1 - 1e-3) the step is flat to below 1e-400 (it rounds to exactly 0
+            # or 1 there, and its gradient is 0 through the clamp): the clamp loses nothing.
             tc = t.clamp(1e-3, 1.0 - 1e-3)
-            st = torch.sigmoid(1.0 / (1.0 - tc) - 1.0 / tc)
-            ds = st * (1.0 - st) * (1.0 / (1.0 - tc) ** 2 + 1.0 / tc**2) / width
-            inside = (t > 0.0) & (t < 1.0)
-            vals.append(torch.where(inside, st, (t >= 1.0).to(q.dtype)))
-            if self.fit.jump_in_moment_arm:
-                ders.append(torch.where(inside, ds, torch.zeros_like(ds)))
-            else:  # the jump is a path discontinuity: no torque from it (as in OpenSim)
-                ders.append(torch.zeros_like(ds))
+            st = torch.sigmoid(torch.reciprocal(1.0 - tc) - torch.reciprocal(tc))
+            vals.append(st)
+            if self.fit.jump_in_moment_arm:  # otherwise no torque from the jump
+                ds = st * (1.0 - st) * (torch.reciprocal((1.0 - tc) ** 2) + tc ** (-2))
+                inside = (t > 0.0) & (t < 1.0)
+                ders.append(torch.where(inside, ds * const(k["inv_step_width"]), 0.0))
         if self._hinge_joints:
-            w = const(self.hinge_width_rad)
-            z = (joint(self._hinge_joints) - const(self.hinge_knot_rad)) / w
-            h = w * torch.nn.functional.softplus(z)
-            p = const(self.hinge_power)
+            (j,) = set(self._hinge_joints)
+            z = (joint(j) - const(k["hinge_knot_rad"])) * const(k["inv_hinge_width"])
+            h = torch.nn.functional.softplus(z) * const(k["hinge_width_rad"])
+            p = const(k["hinge_power"])
             vals.append(h**p)
-            ders.append(p * h ** (p - 1) * torch.sigmoid(z))
-        return torch.cat(vals, axis), torch.cat(ders, axis)
+            ders.append(p * h ** const(k["hinge_power_m1"]) * torch.sigmoid(z))
+        axis = 0 if batch_last else -1
+        cat = lambda x: x[0] if len(x) == 1 else torch.cat(x, axis)  # noqa: E731
+        return cat(vals), cat(ders)
+
+    def _lengths_and_gradient(
+        self, q: torch.Tensor, batch_last: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """``L_MT`` and ``dL_MT/dq`` per joint at q, in one layout, without checks.
+
+        Args:
+            q: (B, 2) joint angles, rad ((2, B) with ``batch_last``).
+            batch_last: the layout of q and of the results.
+
+        Returns:
+            L, dL/dq_1, dL/dq_2: each (B, M) (or (M, B)), m and m/rad; ``R = -dL/dq``.
+        """
+        k = self._consts(q)
+        C = k["C"]
+        if batch_last:
+            s = (q - k["centre"][:, None]) * k["inv_half_width"][:, None]  # (2, B)
+            P, dP = powers(s, C.shape[0] - 1, batch_last=True)  # (2, I, B)
+            dP = dP * k["inv_half_width"][:, None, None]  # d/ds -> d/dq
+            L, d1, d2 = contract(P[0], dP[0], P[1], dP[1], C, batch_last=True)
+        else:
+            s = (q - k["centre"]) * k["inv_half_width"]  # (B, 2)
+            P, dP = powers(s, C.shape[0] - 1)  # (B, 2, I)
+            dP = dP * k["inv_half_width"][:, None]  # d/ds -> d/dq
+            L, d1, d2 = contract(P[:, 0], dP[:, 0], P[:, 1], dP[:, 1], C)
+        if self._extras:
+            f, df = self._extra_values(q, batch_last, k)
+            if batch_last:
+                L = torch.addmm(L, k["extra_coef_T"], f)
+                g = [k["extra_grad_0_T"], k["extra_grad_1_T"]]
+                d1 = d1 if g[0] is None else torch.addmm(d1, g[0], df)
+                d2 = d2 if g[1] is None else torch.addmm(d2, g[1], df)
+            else:
+                L = torch.addmm(L, f, k["extra_coef"])
+                g = [k["extra_grad_0"], k["extra_grad_1"]]
+                d1 = d1 if g[0] is None else torch.addmm(d1, df, g[0])
+                d2 = d2 if g[1] is None else torch.addmm(d2, df, g[1])
+        return L, d1, d2
 
     @property
     def muscle_names(self) -> tuple[str, ...]:
@@ -415,19 +504,20 @@ class MuscleGeometry(nn.Module):
             ``tau = R^T F`` (eq. 5).
         """
         q = self._check(q)
-        L, dL = evaluate_monomial(self._basis, q, self.coef_monomial.to(q.dtype))
-        if self._extras:
-            f, df = self._extra_values(q)  # (..., E) and d/dq of their own joint, (..., E)
-            Ce = self.extra_coef.to(q.dtype)
-            L = L + f @ Ce
-            dL = dL + torch.einsum("...e,ej,em->...mj", df, self.extra_joint.to(q.dtype), Ce)
+        lead = q.shape[:-1]
+        L, d1, d2 = self._lengths_and_gradient(q.reshape(-1, 2))
         # eqs. (4)-(5): R = -dL/dq (of the smooth part only for TRIlong's wrap jumps, unless
         # fit.jump_in_moment_arm)
-        return L, -dL
+        R = -torch.stack([d1, d2], -1)
+        return L.reshape(*lead, -1), R.reshape(*lead, *R.shape[1:])
 
     def length(self, q: torch.Tensor) -> torch.Tensor:
         """Musculotendon lengths (batch, M), m, at joint angles q (batch, 2), rad."""
         return self.length_and_moment_arms(q)[0]
+
+    def _apply(self, fn, *args, **kwargs):
+        self.__dict__.pop("_per_dtype", None)  # cached casts of the buffers
+        return super()._apply(fn, *args, **kwargs)
 
     def forward(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Same as :meth:`length_and_moment_arms`."""

@@ -14,6 +14,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar
 
+import torch
+
 __all__ = ["Integrator", "SemiImplicitEuler", "ExplicitEuler", "RK4"]
 
 S = TypeVar("S")
@@ -43,7 +45,7 @@ class SemiImplicitEuler:
     def step(self, f, state, dt: float):
         d, obs = f(state)
         nxt = state.axpy(d, dt)  # explicit Euler on every field ...
-        return nxt.replace(q=state.q + dt * nxt.qd), obs  # ... then q from the new qd
+        return nxt.replace(q=torch.add(state.q, nxt.qd, alpha=dt)), obs  # ... q from the new qd
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import torch
 from torch import nn
 
 from neuromotor.plant import curves as _c
+from neuromotor.plant._cache import per_dtype
 from neuromotor.plant.curves import ThelenCurves
 from neuromotor.plant.data import data_path, read_csv
 
@@ -158,6 +159,7 @@ class MuscleConstants(NamedTuple):
     fiber_height_m: torch.Tensor  # h = l_opt sin(alpha0), m
     min_fiber_length_m: torch.Tensor  # l_min = max(h / sin(alpha_max), 0.01 l_opt), m
     min_fiber_length_along_tendon_m: torch.Tensor  # sqrt(l_min^2 - h^2), m
+    max_fiber_velocity_mps: torch.Tensor  # V_max l_opt, m/s
 
 
 class ThelenMuscles(nn.Module):
@@ -192,9 +194,25 @@ class ThelenMuscles(nn.Module):
         self.register_buffer("min_fiber_length_m", l_min)
         self.register_buffer("min_fiber_length_along_tendon_m", torch.sqrt(l_min**2 - height**2))
 
-    def constants(self, like: torch.Tensor) -> MuscleConstants:
-        """The (n,) buffers cast to the dtype of ``like`` (they are stored in float64)."""
-        return MuscleConstants(*(getattr(self, f).to(like.dtype) for f in MuscleConstants._fields))
+    def constants(self, like: torch.Tensor, batch_last: bool = False) -> MuscleConstants:
+        """The (n,) buffers cast to the dtype and device of ``like`` (they are stored in float64).
+
+        With ``batch_last`` each constant has shape (n, 1), for (n, batch) tensors. Cached per
+        dtype, device and layout while the buffers are unchanged (``plant/_cache.py``).
+        """
+
+        def build():
+            f = {"dtype": like.dtype, "device": like.device}
+            k = [getattr(self, name).to(**f) for name in MuscleConstants._fields[:-1]]
+            v_max = self.max_contraction_velocity_lopt_per_s * self.optimal_fiber_length_m
+            k.append(v_max.to(**f))
+            return MuscleConstants(*(c[:, None] if batch_last else c for c in k))
+
+        return per_dtype(self, like, build, tag=batch_last)
+
+    def _apply(self, fn, *args, **kwargs):
+        self.__dict__.pop("_per_dtype", None)  # cached casts of the buffers
+        return super()._apply(fn, *args, **kwargs)
 
     @property
     def n_muscles(self) -> int:
@@ -277,9 +295,26 @@ class ThelenMuscles(nn.Module):
 
     def rigid_fiber_length(self, l_mt: torch.Tensor) -> torch.Tensor:
         """Fibre length with the tendon at slack: sqrt((l_MT - l_slack)^2 + h^2) >= l_min, m."""
+        return self.rigid_fiber(l_mt)[0]
+
+    def rigid_fiber(self, l_mt: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Fibre length, cos(pennation) and whether the fibre is above l_min, tendon at slack.
+
+        The fibre spans ``l_at = max(l_MT - l_slack, sqrt(l_min^2 - h^2))`` along the tendon
+        at the constant height h, so ``l_M = hypot(l_at, h) >= l_min`` and
+        ``cos(alpha) = l_at / l_M`` (the pennation cap of ``fiber_geometry`` is inactive there:
+        ``h / l_M <= h / l_min <= sin(alpha_max)``).
+
+        Returns:
+            (l_M, cos_alpha, taut), each (batch, n); ``taut``: ``l_MT - l_slack`` above the
+            bound (the fibre length follows the path).
+        """
         k = self.constants(l_mt)
-        l_at = torch.maximum(l_mt - k.tendon_slack_length_m, k.min_fiber_length_along_tendon_m)
-        return torch.sqrt(l_at**2 + k.fiber_height_m**2)
+        l_at = l_mt - k.tendon_slack_length_m
+        taut = l_at > k.min_fiber_length_along_tendon_m
+        l_at = torch.maximum(l_at, k.min_fiber_length_along_tendon_m)
+        l_m = torch.hypot(l_at, k.fiber_height_m)
+        return l_m, l_at / l_m, taut
 
 
 @dataclass(frozen=True)
@@ -319,15 +354,13 @@ class RigidTendon:
         """
         m = muscles
         k = m.constants(l_mt)
-        l_at = l_mt - k.tendon_slack_length_m
-        l_fib = m.rigid_fiber_length(l_mt)
-        _, _, cos_a = m.fiber_geometry(l_fib)
+        l_fib, cos_a, taut = m.rigid_fiber(l_mt)
         # d/dt of l_MT = l_slack + l_M cos(alpha) at constant h gives v_M = v_MT cos(alpha)
-        v_fib = torch.where(l_at > k.min_fiber_length_along_tendon_m, v_mt * cos_a, 0.0 * v_mt)
+        v_fib = v_mt * (cos_a * taut)
         l_norm = l_fib / k.optimal_fiber_length_m
-        v_norm = v_fib / (k.max_contraction_velocity_lopt_per_s * k.optimal_fiber_length_m)
+        v_norm = v_fib / k.max_fiber_velocity_mps
         a_c = m.clamp_activation(a)
-        active = a_c * m.active_force_length(l_norm) * m.force_velocity(v_norm, a_c)
+        active = a_c * m.active_force_length(l_norm) * _c.force_velocity(v_norm, a_c, m.curves)
         f_t = k.max_isometric_force_N * (active + m.passive_force_length(l_norm)) * cos_a  # eq. (3)
         return MuscleForces(f_t, l_fib, v_fib)
 
@@ -389,7 +422,7 @@ class CompliantTendon:
         f_pe = m.passive_force_length(l_norm)
         f_l = m.active_force_length(l_norm).clamp(min=1e-12)  # floor only beyond ~4 l_opt
         fv = (f_t / cos_a - f_pe) / (a_c * f_l)  # eq. (3) solved for f_V
-        v_scale = k.max_contraction_velocity_lopt_per_s * k.optimal_fiber_length_m
+        v_scale = k.max_fiber_velocity_mps
         v_norm = _c.force_velocity_inverse(fv, a_c, c)
         at_min = (l_m <= k.min_fiber_length_m) & (v_norm <= 0)
         v_fib = torch.where(at_min, 0.0 * v_norm, v_norm * v_scale)

@@ -31,12 +31,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from functools import cache
+from typing import NamedTuple
 
 import numpy as np
 import torch
 from torch import nn
 
 from ._basis import ChebyshevBasis2D, chebyshev_to_monomial, contract, fit_linear, powers
+from ._cache import per_dtype
 from .data import read_csv
 
 __all__ = ["JointLimits", "Skeleton"]
@@ -206,6 +208,47 @@ def _check(x: torch.Tensor, name: str, batch: int | None = None) -> torch.Tensor
     return x
 
 
+class _Terms(NamedTuple):
+    """The fitted terms of eq. (6) at a batch of postures, entry by entry (each (batch,)).
+
+    ``M = [[m11, m12], [m12, m22]]`` (m22 a constant, broadcast), ``dm11``/``dm12``: their
+    derivatives by (q1, q2) (dM22/dq = 0), ``det = det M``, ``V`` the potential, ``G`` its
+    gradient (q1, q2).
+    """
+
+    m11: torch.Tensor
+    m12: torch.Tensor
+    m22: torch.Tensor
+    dm11: tuple[torch.Tensor, torch.Tensor]
+    dm12: tuple[torch.Tensor, torch.Tensor]
+    det: torch.Tensor
+    V: torch.Tensor
+    G: tuple[torch.Tensor, torch.Tensor]
+
+
+def _schur_floor(
+    s_fit: torch.Tensor, floor: torch.Tensor, identity_from: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor | None]:
+    """The floored Schur complement ``s = floor + r(s_fit - floor)`` and ``ds / ds_fit``.
+
+    The identity (``ds/ds_fit = 1``) wherever ``s_fit >= (2 - 1e-3) floor``: on and near the
+    joint range. The eager step checks that once per call and then skips the ramp (the same
+    numbers to rounding: the ramp is exactly the identity there), returning None for the
+    derivative; under ``torch.compile`` or off the CPU the ramp is always evaluated.
+    ``identity_from``: ``(2 - 1e-3) floor``, if the caller has it.
+    """
+    if identity_from is None:
+        identity_from = (2.0 - 1e-3) * floor
+    if (
+        not torch.compiler.is_compiling()
+        and s_fit.device.type == "cpu"
+        and torch.equal(s_fit.clamp(min=identity_from), s_fit)
+    ):
+        return s_fit, None
+    r, dr = _smooth_ramp(s_fit - floor, floor)
+    return floor + r, dr
+
+
 class Skeleton(nn.Module):
     """Rigid-body dynamics of the 2-DOF arm (shoulder_elv, elbow_flexion), eq. (6).
 
@@ -248,34 +291,80 @@ class Skeleton(nn.Module):
             self.register_buffer("upper_rad", torch.tensor(limits.upper_rad, dtype=f64))
 
     # ------------------------------------------------------------------ fitted terms
-    def _terms(self, q: torch.Tensor):
-        """M (b, 2, 2), dM/dq (b, 2, 2, 2), det M (b,), V (b,), G (b, 2) at q."""
-        C, d, floor = (t.to(q) for t in (self.coef_monomial, self.M22, self.schur_floor))
-        # features T_i(s1) h_m(q2) evaluated as monomials in s1 times elbow harmonics
-        P1, dP1 = powers((q[:, 0] - _Q1_CENTRE_RAD) / _Q1_HALF_WIDTH_RAD, _Q1_DEGREE)
-        k = torch.arange(1, _Q2_HARMONICS + 1, dtype=q.dtype, device=q.device)
-        kq = q[:, 1:2] * k  # (b, harmonics)
-        c, s_ = torch.cos(kq), torch.sin(kq)
-        one, zero = torch.ones_like(q[:, 1:2]), torch.zeros_like(q[:, 1:2])
-        P2 = torch.cat([one, torch.stack([c, s_], -1).flatten(-2)], -1)
-        dP2 = torch.cat([zero, torch.stack([-k * s_, k * c], -1).flatten(-2)], -1)
-        val, g1, g2 = contract(P1, dP1, P2, dP2, C)  # (b, 3) each
-        grad = torch.stack([g1 / _Q1_HALF_WIDTH_RAD, g2], -1)  # (b, 3, 2)
-        m11_fit, b, V = val.unbind(-1)
-        db = grad[:, 1]
+    def _consts(self, like: torch.Tensor) -> dict:
+        """The buffers in ``like``'s dtype and device, with derived constants (cached)."""
+
+        def build():
+            f = {"dtype": like.dtype, "device": like.device}
+            d = self.M22.to(**f)
+            # elbow factors h = (1, cos q2, sin q2, cos 2 q2, ...) as cos(k q2 + phase)
+            k = [0.0] + [float(m) for m in range(1, _Q2_HARMONICS + 1) for _ in range(2)]
+            phase = [0.0] + [p for _ in range(_Q2_HARMONICS) for p in (0.0, -math.pi / 2)]
+            c = {
+                "C": self.coef_monomial.to(**f),
+                "d": d,
+                "inv_d": 1.0 / d,
+                "floor": self.schur_floor.to(**f),
+                "identity_from": (2.0 - 1e-3) * self.schur_floor.to(**f),
+                "k": torch.tensor(k, **f),
+                "-k": -torch.tensor(k, **f),
+                "phase": torch.tensor(phase, **f),
+            }
+            if self.limits is not None:
+                c["lower"], c["upper"] = self.lower_rad.to(**f), self.upper_rad.to(**f)
+            return c
+
+        return per_dtype(self, like, build)
+
+    def _apply(self, fn, *args, **kwargs):
+        self.__dict__.pop("_per_dtype", None)  # cached casts of the buffers
+        return super()._apply(fn, *args, **kwargs)
+
+    def _fields(self, q1: torch.Tensor, q2: torch.Tensor, batch_last: bool = False) -> _Terms:
+        """The fitted terms at joint angles q1, q2 (each (batch,)), entry by entry.
+
+        One evaluation of the fitted polynomials (features ``T_i(s1) h_m(q2)`` as monomials in
+        s1 times elbow harmonics, contracted in the ``batch_last`` layout), then the floored
+        Schur complement (``_schur_floor``): the one evaluation behind every public method and
+        both layouts of the step.
+        """
+        k = self._consts(q1)
+        C, d, inv_d = k["C"], k["d"], k["inv_d"]
+        P1, dP1 = powers((q1 - _Q1_CENTRE_RAD) * (1.0 / _Q1_HALF_WIDTH_RAD), _Q1_DEGREE, batch_last)
+        if batch_last:  # (H, B)
+            angle = torch.addcmul(k["phase"][:, None], k["k"][:, None], q2)
+            P2, dP2 = torch.cos(angle), torch.sin(angle) * k["-k"][:, None]
+        else:  # (B, H)
+            angle = torch.addcmul(k["phase"], q2[:, None], k["k"])
+            P2, dP2 = torch.cos(angle), torch.sin(angle) * k["-k"]
+        val, g1, g2 = contract(P1, dP1, P2, dP2, C, batch_last)  # (B, 3) or (3, B) each
+        g1 = g1 * (1.0 / _Q1_HALF_WIDTH_RAD)
+        axis = 0 if batch_last else -1
+        (m11_fit, b, V), (dm11_1, db_1, G1), (dm11_2, db_2, G2) = (
+            t.unbind(axis) for t in (val, g1, g2)
+        )
         # Schur complement s = M11 - b^2/d, kept positive by a floor that is the identity for
         # s >= 2 floor (everywhere on and near the joint range).
-        s_fit = m11_fit - b**2 / d
-        ds_fit = grad[:, 0] - 2 * b[:, None] * db / d
-        r, dr = _smooth_ramp(s_fit - floor, floor)
-        s = floor + r
-        m11 = s + b**2 / d
-        dm11 = dr[:, None] * ds_fit + 2 * b[:, None] * db / d
-        m22 = d.expand_as(b)
-        M = torch.stack([torch.stack([m11, b], -1), torch.stack([b, m22], -1)], -2)
+        b2 = b * b * inv_d
+        s, dr = _schur_floor(m11_fit - b2, k["floor"], k["identity_from"])
+        if dr is None:  # the identity: M11 is the fitted one
+            m11, dm11 = m11_fit, (dm11_1, dm11_2)
+        else:
+            m11 = s + b2
+            dm11 = []
+            for g, db in ((dm11_1, db_1), (dm11_2, db_2)):
+                t = (2.0 * b) * db * inv_d  # d(b^2/d)
+                dm11.append(dr * (g - t) + t)
+        return _Terms(m11, b, d.expand_as(b), tuple(dm11), (db_1, db_2), s * d, V, (G1, G2))
+
+    def _terms(self, q: torch.Tensor):
+        """M (b, 2, 2), dM/dq (b, 2, 2, 2), det M (b,), V (b,), G (b, 2) at q (b, 2)."""
+        t = self._fields(q[:, 0], q[:, 1])
+        M = torch.stack([torch.stack([t.m11, t.m12], -1), torch.stack([t.m12, t.m22], -1)], -2)
+        dm11, db = torch.stack(t.dm11, -1), torch.stack(t.dm12, -1)
         zero = torch.zeros_like(db)
         dM = torch.stack([torch.stack([dm11, db], -2), torch.stack([db, zero], -2)], -3)
-        return M, dM, s * d, V, grad[:, 2]
+        return M, dM, t.det, t.V, torch.stack(t.G, -1)
 
     def mass_matrix(self, q: torch.Tensor) -> torch.Tensor:
         """Mass matrix M(q) of eq. (6), symmetric positive definite for every q.
@@ -372,23 +461,38 @@ class Skeleton(nn.Module):
         """
         q = _check(q, "q")
         qd = _check(qd, "qd", q.shape[0])
-        return self._passive_torque(q, qd)
+        tau = self._passive_torque(q, qd)
+        return torch.zeros_like(q) if tau is None else tau
 
-    def _passive_torque(self, q, qd, batch_last: bool = False) -> torch.Tensor:
-        """`passive_torque` without the checks; ``batch_last``: q, qd and the result (2, B)."""
-        tau = -self.damping_Nms_per_rad * qd
+    def _passive_torque(self, q, qd, batch_last: bool = False) -> torch.Tensor | None:
+        """`passive_torque` without the checks; ``batch_last``: q, qd and the result (2, B).
+
+        None where the torque is exactly zero: no damping and (in the eager step on the CPU,
+        checked once per call) every joint inside its range, where the smooth switches are
+        exactly 0. Under ``torch.compile`` or off the CPU the limits are always evaluated.
+        """
         lim = self.limits
-        if lim is not None:
-            lower, upper = self.lower_rad.to(q), self.upper_rad.to(q)
-            if batch_last:
-                lower, upper = lower[:, None], upper[:, None]
-            w = lim.transition_rad
-            x_lo = lower - q  # penetration beyond each limit, rad
-            x_hi = q - upper
-            S_lo, S_hi = _smooth_step(x_lo / w), _smooth_step(x_hi / w)
-            spring = lim.stiffness_Nm_per_rad * (x_lo * S_lo - x_hi * S_hi)
-            tau = tau + spring - lim.damping_Nms_per_rad * (S_lo + S_hi) * qd
-        return tau
+        c = self.damping_Nms_per_rad
+        tau = -c * qd if c else None
+        if lim is None:
+            return tau
+        k = self._consts(q)
+        lower, upper = k["lower"], k["upper"]
+        if batch_last:
+            lower, upper = lower[:, None], upper[:, None]
+        if (
+            not torch.compiler.is_compiling()
+            and q.device.type == "cpu"
+            and torch.equal(q.clamp(lower, upper), q)
+        ):
+            return tau
+        w = lim.transition_rad
+        x_lo = lower - q  # penetration beyond each limit, rad
+        x_hi = q - upper
+        S_lo, S_hi = _smooth_step(x_lo * (1.0 / w)), _smooth_step(x_hi * (1.0 / w))
+        spring = lim.stiffness_Nm_per_rad * (x_lo * S_lo - x_hi * S_hi)
+        limit = spring - lim.damping_Nms_per_rad * (S_lo + S_hi) * qd
+        return limit if tau is None else tau + limit
 
     def acceleration(
         self, q: torch.Tensor, qd: torch.Tensor, tau: torch.Tensor, passive: bool = True
@@ -407,15 +511,37 @@ class Skeleton(nn.Module):
         q = _check(q, "q")
         qd = _check(qd, "qd", q.shape[0])
         tau = _check(tau, "tau", q.shape[0])
-        M, dM, det, _, G = self._terms(q)
-        Cqd = torch.einsum("bij,bj->bi", self._christoffel(dM, qd), qd)
-        rhs = tau - Cqd - G  # eq. (6)
+        return self._acceleration(q, qd, tau, passive=passive)
+
+    def _acceleration(
+        self,
+        q: torch.Tensor,
+        qd: torch.Tensor,
+        tau: torch.Tensor,
+        batch_last: bool = False,
+        passive: bool = True,
+    ) -> torch.Tensor:
+        """`acceleration` without the checks, in either layout ((2, B) tensors with
+        ``batch_last``): eq. (6) with the Christoffel terms of the 2x2 M written out."""
+        axis = 0 if batch_last else -1
+        (q1, q2), (qd1, qd2), (tau1, tau2) = (x.unbind(axis) for x in (q, qd, tau))
+        t = self._fields(q1, q2, batch_last)
+        # (C qd)_i = sum_jk 1/2 (dM_ij/dq_k + dM_ik/dq_j - dM_jk/dq_i) qd_j qd_k, M22 constant
+        (m11_1, m11_2), (m12_1, m12_2) = t.dm11, t.dm12
+        w11, w12, w22 = qd1 * qd1, qd1 * qd2, qd2 * qd2
+        c1 = torch.addcmul(torch.addcmul(m12_2 * w22, m11_2, w12), m11_1, w11, value=0.5)
+        c2 = torch.sub(m12_1, m11_2, alpha=0.5) * w11
+        r1 = tau1 - c1 - t.G[0]  # eq. (6)
+        r2 = tau2 - c2 - t.G[1]
         if passive:
-            rhs = rhs + self.passive_torque(q, qd)
-        r1, r2 = rhs.unbind(-1)
-        qdd1 = (M[:, 1, 1] * r1 - M[:, 0, 1] * r2) / det
-        qdd2 = (M[:, 0, 0] * r2 - M[:, 0, 1] * r1) / det
-        return torch.stack([qdd1, qdd2], -1)
+            tp = self._passive_torque(q, qd, batch_last)
+            if tp is not None:
+                tp1, tp2 = tp.unbind(axis)
+                r1, r2 = r1 + tp1, r2 + tp2
+        inv_det = torch.reciprocal(t.det)
+        qdd1 = torch.addcmul(t.m22 * r1, t.m12, r2, value=-1.0) * inv_det
+        qdd2 = torch.addcmul(t.m11 * r2, t.m12, r1, value=-1.0) * inv_det
+        return torch.stack([qdd1, qdd2], axis)
 
     # ------------------------------------------------------------------ report
     def fit_report(self) -> dict[str, float]:
