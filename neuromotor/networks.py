@@ -46,6 +46,7 @@ import torch
 from torch import nn
 
 __all__ = [
+    "rate",
     "PREPARATION_STEPS",
     "EXECUTION_STEPS",
     "PreparationInit",
@@ -268,6 +269,17 @@ def _preparation_weights(init: PreparationInit, n: int, m: int, gen: torch.Gener
 
 
 # ---------------------------------------------------------------------- dynamics
+def rate(x: torch.Tensor) -> torch.Tensor:
+    """The firing rate ``r = tanh(x)`` of eqs. (8) and (10), computed as ``2 sigmoid(2x) - 1``.
+
+    The same function (to within 2e-7 in float32, 4e-16 in float64), about twice as fast on a
+    CPU, where ``torch.tanh`` costs 3.7 times ``torch.sigmoid`` (docs/performance.md); the
+    recurrences evaluate it 371 times per episode, the node-perturbation eligibility once more
+    per preparation step. Every rate of the networks goes through here.
+    """
+    return torch.sigmoid(2.0 * x) * 2.0 - 1.0
+
+
 def _check_tensor(x, name: str, want: tuple, ref: torch.Tensor) -> torch.Tensor:
     """Check that x is a tensor with shape ``want`` (None = any) and ref's dtype and device."""
     shape_txt = "(" + ", ".join("batch" if w is None else str(w) for w in want) + ")"
@@ -355,18 +367,16 @@ class _PreparationStage:
             steps = noise.shape[0]
         steps = _check_count("steps", PREPARATION_STEPS if steps is None else steps)
         a = self.alpha
-        # eq. (7) as x_t = (1 - a) x_{t-1} + (a J_p) r_{t-1} + c_t with the constant part
-        # c_t = a (B_p u + b_p [+ gamma_t]) (+ gamma_t outside the factor, eq. (12) as written)
-        # formed for all t at once: two operations per step besides tanh
-        c = a * torch.addmm(b, u, B.T)  # (batch, N): a (B_p u + b_p)
-        if noise is not None:
-            c = c + (a * noise if self.noise_in_drive else noise)  # (steps, batch, N)
+        # eq. (7) as x_t = (1 - a) x_{t-1} + (a J_p) r_{t-1} + c_t with c_t = a (B_p u + b_p)
+        # (+ a gamma_t inside the factor, or + gamma_t as eq. (12) is written)
+        c = a * torch.addmm(b, u, B.T)  # (batch, N)
+        g = a if self.noise_in_drive else 1.0
         aJT = (a * J.T).contiguous()
         x = torch.zeros(u.shape[0], self.n_neurons, dtype=J.dtype, device=J.device)
         xs = [x]
         for t in range(steps):
-            c_t = c if noise is None else c[t]
-            x = torch.addmm(torch.add(c_t, x, alpha=1.0 - a), torch.tanh(x), aJT)  # eqs. (7)-(8)
+            c_t = c if noise is None else torch.add(c, noise[t], alpha=g)
+            x = torch.addmm(torch.add(c_t, x, alpha=1.0 - a), rate(x), aJT)  # eqs. (7)-(8)
             if record:
                 xs.append(x)
         return torch.stack(xs) if record else x
@@ -386,7 +396,7 @@ class _ExecutionStage:
         """Excitations ``clip(V_e tanh(x_e), 0, 1)`` (batch, d) at potentials x_e (batch, N)."""
         J, _, V = self._execution_weights()
         x_e = _check_tensor(x_e, "x_e", (None, self.n_neurons), J)
-        return torch.clamp(torch.tanh(x_e) @ V.T, 0.0, 1.0)  # eqs. (10)-(11)
+        return torch.clamp(rate(x_e) @ V.T.contiguous(), 0.0, 1.0)  # eqs. (10)-(11), as execute
 
     def execute(
         self, x0: torch.Tensor, steps: int = EXECUTION_STEPS
@@ -412,14 +422,11 @@ class _ExecutionStage:
         x = _check_tensor(x0, "x0", (None, self.n_neurons), J)
         steps = _check_count("steps", steps)
         a = self.alpha
-        ab, aJT, VT = (
-            a * b,
-            (a * J.T).contiguous(),
-            V.T.contiguous(),
-        )  # eq. (9) as (1 - a) x + (a J_e) r + a b_e
+        # eq. (9) as (1 - a) x + (a J_e) r + a b_e
+        ab, aJT, VT = a * b, (a * J.T).contiguous(), V.T.contiguous()
         xs, zs = [x], []
         for _ in range(steps):
-            r = torch.tanh(x)  # eq. (10)
+            r = rate(x)  # eq. (10)
             zs.append(torch.clamp(r @ VT, 0.0, 1.0))  # eq. (11), clipped: z_k from x_e[k]
             x = torch.addmm(torch.add(ab, x, alpha=1.0 - a), r, aJT)  # eq. (9)
             if record:

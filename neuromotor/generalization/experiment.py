@@ -29,6 +29,7 @@ from pathlib import Path
 import torch
 
 from ..evaluation import load_trained
+from ..plant.arm import fast_compile_options
 from ..training import Setup
 from .latent import LatentSpace
 from .search import (
@@ -126,6 +127,10 @@ def search_box(latent: LatentSpace, margin: float) -> tuple[torch.Tensor, torch.
     return lo - margin * span, hi + margin * span
 
 
+_COMPILE_MIN_BATCH = 256
+_COMPILE_MIN_ROLLOUTS = 2_000
+
+
 def generalize(
     checkpoint_dir: str | Path,
     targets_file: str | Path,
@@ -140,7 +145,7 @@ def generalize(
     search_margin: float | None = 0.25,
     *,
     figures: bool = True,
-    compile_plant: bool = False,
+    compile_plant: bool | None = None,
     device: str | torch.device | None = None,
 ) -> dict:
     """Reach new targets by CMA-ES in the latent space of learned initial states (Sec. IV-B).
@@ -168,8 +173,14 @@ def generalize(
             Not in the paper: far from the learned states the loss has basins of 15-35 mm
             that trapped a few searches started at the mean (docs/experiments/generalization.md).
         figures: write the figures.
-        compile_plant: ``Arm.compile()`` the plant for the search rollouts (one compilation
-            for the batch size ``m * popsize``, tens of seconds, then faster rollouts).
+        compile_plant: compile the plant for the search rollouts with the fastest measured
+            options for the batch ``m * popsize`` (``plant.arm.fast_compile_options``): one
+            compilation, tens of seconds the first time and seconds from the cache
+            (``plant/compile_cache.py``), then rollouts several times faster. None (default):
+            compile when the search is large enough to gain from it (``m * popsize >= 256``
+            and at least 2 000 rollouts; the paper's 40 targets x 10 x 10 iterations), else
+            run eagerly. The choice depends only on these sizes, so a search gives the same
+            numbers whatever the state of the cache.
         device: where the rollouts run (None: CPU); the latent space and the search stay on the
             CPU.
 
@@ -240,8 +251,11 @@ def generalize(
     else:
         mu0 = random_initialization(m, latent.W, torch.Generator().manual_seed(seed))
 
+    batch = m * popsize
+    if compile_plant is None:
+        compile_plant = batch >= _COMPILE_MIN_BATCH and batch * iterations >= _COMPILE_MIN_ROLLOUTS
     if compile_plant:
-        setup.arm.compile()
+        setup.arm.compile(**fast_compile_options(batch))
 
     calls: list[int] = []
 
@@ -258,7 +272,7 @@ def generalize(
     result = search.run(loss_fn, mu0, scale=_search_scale(latent), bounds=box)
     search_time = time.perf_counter() - t0
 
-    with torch.no_grad():
+    with torch.no_grad(), setup.arm.eager():  # other batch sizes: not worth compiling
         x_best = latent_net.decode(result.w_best.to(dtype)).to(dev)
         p, v = reacher.final_hand(x_best)
         goal = targets_net.to(dev)

@@ -62,7 +62,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from ..networks import PREPARATION_STEPS
+from ..networks import PREPARATION_STEPS, rate
 from ..rollout import Reacher
 from ._common import PARAMS as _PARAMS
 from ._common import learner_inputs
@@ -386,7 +386,7 @@ def eligibility(
         raise ValueError(
             f"u must be ({B}, M) and weights ({B},), got {tuple(u.shape)}, {tuple(weights.shape)}"
         )
-    r_prev = torch.tanh(x_p[:-1])  # r_{t-1}, eq. (8)
+    r_prev = rate(x_p[:-1])  # r_{t-1}, eq. (8)
     wg = noise * weights[None, :, None]
     # eq. (15) as one (N, T B) x (T B, N) product (a plain mm: einsum was 4x slower here)
     e_J = wg.reshape(T * B, N).T @ r_prev.reshape(T * B, N)
@@ -478,12 +478,12 @@ class NodePerturbation:
         n = self.targets.shape[0]
         return n * c.noise_draws + (n if isinstance(c.baseline, NoiseFreeBaseline) else 0)
 
-    def _draw(self, T: int, sigma: torch.Tensor) -> torch.Tensor:
-        """Noise (T, B, N) with std sigma[b] (B,) for episode b."""
+    def _draw(self, T: int, sigma: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+        """Noise (T, B, N) with std sigma[b] (B,) for episode b (written into ``out`` if given)."""
         ref = self.net.J_p
         shape = (T, sigma.shape[0], self.net.n_neurons)
         g = torch.randn(shape, generator=self.generator, dtype=ref.dtype)  # CPU: same draws on
-        return g.to(ref.device) * sigma[None, :, None]  # every device
+        return torch.mul(g.to(ref.device), sigma[None, :, None], out=out)  # every device
 
     def target_sigmas(self, progress: float) -> torch.Tensor:
         """Noise std per target (n_targets,) at ``progress`` (see ``sigma_reference_mm``)."""
@@ -575,15 +575,22 @@ class NodePerturbation:
                     torch.arange(n, device=self.device), per_target // 2
                 )
                 idx = torch.cat([half_idx, half_idx])
-            if c.antithetic:
-                half = self._draw(T, sig_k[idx[: n * K // 2]])
-                noise = torch.cat([half, -half], dim=1)  # pair b, b + nK/2: the same target
-            else:
-                noise = self._draw(T, sig_k[idx])
             n_noisy = n * K
-            if isinstance(c.baseline, NoiseFreeBaseline):
+            free = isinstance(c.baseline, NoiseFreeBaseline)
+            # one buffer: the noisy episodes, then zeros for the noise-free baseline rollouts
+            noise = torch.empty(
+                T, n_noisy + (n if free else 0), self.net.n_neurons, dtype=self.net.J_p.dtype,
+                device=self.device,
+            )  # fmt: skip
+            if c.antithetic:
+                h = n_noisy // 2
+                self._draw(T, sig_k[idx[:h]], out=noise[:, :h])
+                torch.neg(noise[:, :h], out=noise[:, h:n_noisy])  # pair b, b + nK/2: same target
+            else:
+                self._draw(T, sig_k[idx], out=noise[:, :n_noisy])
+            if free:
                 idx = torch.cat([idx, torch.arange(n, device=self.device)])
-                noise = torch.cat([noise, noise.new_zeros(T, n, noise.shape[2])], dim=1)
+                noise[:, n_noisy:].zero_()
         targets = self.targets[idx]
         loss, x_p, u, error_mm = perturbed_rollout(self.reacher, self.net, targets, noise)
         if not torch.isfinite(loss).all():

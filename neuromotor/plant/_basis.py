@@ -237,6 +237,9 @@ _EXPONENTS: dict = {}
 
 def _exponents(degree: int, like: torch.Tensor, batch_last: bool) -> torch.Tensor:
     """Cached exponents ``p = 1..degree`` as a tensor shaped for the layout."""
+    if torch.compiler.is_compiling():  # a constant of the graph (a cached one would be guarded)
+        p = torch.arange(1, degree + 1, dtype=like.dtype, device=like.device)
+        return p[:, None] if batch_last else p
     key = (degree, like.dtype, like.device, batch_last)
     hit = _EXPONENTS.get(key)
     if hit is None:

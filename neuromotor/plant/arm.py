@@ -28,6 +28,17 @@ LAYOUTS = ("batch-first", "batch-last")
 """Tensor layouts of the compiled rollout (`Arm.compile`)."""
 
 
+def _input_guards_only(entries) -> list[bool]:
+    """Dynamo guard filter of the compiled chunk: keep the guards on its tensor arguments (shape,
+    dtype, device, grad mode and other global state), drop those on the arm and its modules.
+
+    The arm's constants are float64 buffers read as they are at each call, so checking dozens of
+    them before every call (about as long as a step of a large batch) buys nothing; a change of
+    dtype or device shows in the arguments.
+    """
+    return [not (e.is_global or e.name == "self" or e.name.startswith("self.")) for e in entries]
+
+
 def fast_compile_options(batch_size: int, requires_grad: bool = False) -> dict:
     """The measured fastest ``Arm.compile`` options for rollouts of ``batch_size`` (rigid tendon).
 
@@ -264,7 +275,12 @@ class Arm(nn.Module):
                 several times faster at large batch, equal to the batch-first step to
                 rounding. It needs the library's own muscle, geometry and skeleton classes.
             compile_options: passed to ``torch.compile`` (e.g. ``mode="max-autotune"``); an
-                ``options`` dict is merged with ``cpp_wrapper``.
+                ``options`` dict is merged with ``cpp_wrapper`` and a ``guard_filter_fn`` that
+                keeps dynamo's guards on the step's tensor arguments only (so that a call does
+                not check every buffer of the arm first). The compiled step therefore reads the
+                arm's modules as they are, but does not notice a change of their structure
+                (another tendon, integrator or number of sub-steps): call ``compile`` again
+                after such a change.
 
         Returns:
             self.
@@ -295,6 +311,8 @@ class Arm(nn.Module):
                 s = self._step(s, u[k], last)[0]
             return s.q, s.qd, s.activation, s.fiber_length
 
+        options = compile_options.setdefault("options", {})
+        options.setdefault("guard_filter_fn", _input_guards_only)
         fast = torch.compile(chunk, dynamic=False, **compile_options)
         self._compiled = _Compiled(K, layout, fast, chunk)
         return self
