@@ -238,6 +238,23 @@ def _parser() -> argparse.ArgumentParser:
         default="batch-first",
         help="with --compile: tensor layout of the compiled step (batch-last: rigid tendon)",
     )
+    p.add_argument(
+        "--fast",
+        action="store_true",
+        help="compile each batch with plant.arm.fast_compile_options (what train/generalize use)",
+    )
+    p.add_argument(
+        "--figure",
+        metavar="PNG",
+        help="plot sample-steps/s against batch from this run and any --figure-json files",
+    )
+    p.add_argument(
+        "--figure-json",
+        nargs="*",
+        default=[],
+        metavar="JSON",
+        help="earlier --json outputs to draw in the same figure (e.g. the eager run)",
+    )
     p.add_argument("--repeats", type=int, default=3, help="timed rollouts, best kept")
     p.add_argument(
         "--budget", type=float, default=3.0, help="seconds of timed rollouts per configuration"
@@ -264,7 +281,7 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"--threads must be >= 1, got {args.threads}")
         torch.set_num_threads(args.threads)
     dtype = DTYPES[args.dtype]
-    compile = args.compile
+    compile = args.compile or args.fast
     if compile and not arm_has_compile():
         print("note: this Arm has no compiled path (Arm.compile); --compile ignored, eager")
         compile = False
@@ -277,6 +294,8 @@ def main(argv: list[str] | None = None) -> int:
     path = f"compiled, chunk_steps={args.chunk_steps}" if compile else "eager"
     path += ", C++ wrapper" if compile and args.cpp_wrapper else ""
     path += f", {args.layout}" if compile else ""
+    if args.fast:
+        path = "compiled with fast_compile_options(batch) per batch"
     print(f"torch {torch.__version__}, {threads} thread(s), {args.dtype}, {path}")
     print(
         f"machine: {platform.platform()}; processor: {platform.processor() or platform.machine()}"
@@ -297,12 +316,22 @@ def main(argv: list[str] | None = None) -> int:
         arm = make_arm(tendon, dtype, compile, args.chunk_steps, args.cpp_wrapper, args.layout)
         for mode in args.modes:
             for batch in args.batches:
+                if args.fast:
+                    from neuromotor.plant.arm import fast_compile_options
+
+                    opts = fast_compile_options(batch, requires_grad=mode == "bptt")
+                    if tendon != "rigid":
+                        opts["layout"] = "batch-first" if batch < 16 else opts["layout"]
+                    arm = Arm(tendon=TENDONS[tendon]()).to(dtype).compile(**opts)
+                    warmup = max(20, opts["chunk_steps"])
                 if compile:  # fresh compile caches: each configuration compiles in its warm-up
                     torch._dynamo.reset()  # instead of sharing dynamo's recompile limit (8)
                 sps, warmup_s = time_arm(
                     arm, mode, batch, args.steps, args.repeats, args.budget, warmup
                 )
                 results.append({"tendon": tendon, "mode": mode, "batch": batch, "steps_per_s": sps})
+                if args.fast:
+                    results[-1]["options"] = {k: v for k, v in opts.items()}
                 extra = f"  (warm-up {warmup_s:.1f} s)" if compile else ""
                 print(
                     f"{tendon:<10}{mode:<6}{batch:>7}{sps:>12.4g}{batch * sps:>16.4g}"
@@ -321,14 +350,70 @@ def main(argv: list[str] | None = None) -> int:
         print()
         _compare_opensim(results, args)
 
+    label = "eager" if not compile else ("fast paths" if args.fast else path)
+    doc = {
+        "torch": torch.__version__,
+        "threads": threads,
+        "machine": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "path": label,
+        "results": results,
+        "motornet": [
+            {"mode": m, "batch": b, "steps_per_s": v} for (m, b), v in motornet.items() if v
+        ],
+    }
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(
-                {"torch": torch.__version__, "threads": threads, "results": results}, fh, indent=2
-            )
+            json.dump(doc, fh, indent=2)
             fh.write("\n")
         print(f"\nwrote {args.json}")
+    if args.figure:
+        others = []
+        for f in args.figure_json:
+            with open(f) as fh:
+                others.append(json.load(fh))
+        plot_throughput([doc, *others], args.figure)
+        print(f"wrote {args.figure}")
     return 0
+
+
+def plot_throughput(docs: list[dict], path: str) -> None:
+    """Sample-steps/s against batch size (rigid tendon, ``sim``): each run's path, and MotorNet
+    from the runs that timed it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for doc in docs:
+        rows = sorted(
+            (r["batch"], r["batch"] * r["steps_per_s"])
+            for r in doc["results"]
+            if r["tendon"] == "rigid" and r["mode"] == "sim"
+        )
+        if rows:
+            ax.plot(*zip(*rows, strict=True), "o-", label=f"neuromotor, {doc['path']}")
+        mn = sorted(
+            (r["batch"], r["batch"] * r["steps_per_s"])
+            for r in doc.get("motornet", [])
+            if r["mode"] == "sim"
+        )
+        if mn:
+            ax.plot(*zip(*mn, strict=True), "s--", color="gray", alpha=0.7,
+                    label=f"MotorNet 0.3.0 (timed with the {doc['path']} run)")  # fmt: skip
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("batch (arms stepped together)")
+    ax.set_ylabel("sample-steps per second")
+    d = docs[0]
+    ax.set_title(f"Rigid-tendon arm, no gradient, {d['threads']} thread, torch {d['torch']}")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def _compare_motornet(results: list[dict], motornet: dict, installed: bool, args) -> None:

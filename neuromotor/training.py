@@ -115,7 +115,7 @@ class TrainingConfig:
             network allows near what was learned.
         compile_plant: compile the plant for the learner's rollouts with the fastest measured
             options for its batch (``plant.arm.fast_compile_options``: batch-last for node
-            perturbation's 520 episodes, 10-step chunks for BPTT). The first compilation takes
+            perturbation's 520 episodes, batch-first for BPTT's 8). The first compilation takes
             tens of seconds, later processes load it from the cache (``plant/compile_cache.py``)
             in seconds; falls back to eager mode on failure.
     """

@@ -131,6 +131,14 @@ _COMPILE_MIN_BATCH = 256
 _COMPILE_MIN_ROLLOUTS = 2_000
 
 
+def search_gains_from_compiling(batch: int, iterations: int) -> bool:
+    """Whether ``generalize`` compiles the plant by default: a batch of at least 256 rollouts
+    and at least 2 000 rollouts in all (the paper's 40 targets x 10 candidates x 10 iterations:
+    yes; the quick reproduction's 8 x 10 x 3: no, where a cold compilation would cost more than
+    the search)."""
+    return batch >= _COMPILE_MIN_BATCH and batch * iterations >= _COMPILE_MIN_ROLLOUTS
+
+
 def generalize(
     checkpoint_dir: str | Path,
     targets_file: str | Path,
@@ -253,7 +261,7 @@ def generalize(
 
     batch = m * popsize
     if compile_plant is None:
-        compile_plant = batch >= _COMPILE_MIN_BATCH and batch * iterations >= _COMPILE_MIN_ROLLOUTS
+        compile_plant = search_gains_from_compiling(batch, iterations)
     if compile_plant:
         setup.arm.compile(**fast_compile_options(batch))
 

@@ -42,11 +42,14 @@ def _input_guards_only(entries) -> list[bool]:
 def fast_compile_options(batch_size: int, requires_grad: bool = False) -> dict:
     """The measured fastest ``Arm.compile`` options for rollouts of ``batch_size`` (rigid tendon).
 
-    From ``benchmarks/plant_throughput.py`` on a 2-core x86-64 CPU, one thread
-    (docs/performance.md): without gradients the batch-last layout wins from a few dozen
-    samples on (at 520, node perturbation's batch, about 2.5x the batch-first step) and one
-    step per compiled call is enough there; with gradients at small batch (BPTT's 8 episodes)
-    the per-call overhead dominates, so 10 steps are compiled per call, batch-first.
+    From ``benchmarks/plant_throughput.py`` and ``benchmarks/compile_time.py`` on a 2-core
+    x86-64 CPU, one thread (docs/performance.md): without gradients the batch-last layout wins
+    from a few dozen samples on (node perturbation's 520 episodes, the 400-candidate search)
+    and one step per compiled call is enough there (the call overhead is small beside the
+    step, and a one-step graph compiles in tens of seconds cold, seconds warm); below that,
+    10 steps per call, batch-first. With gradients at small batch (BPTT's 8 episodes) one
+    batch-first step per call: a 10-step chunk with its backward took more than five minutes
+    of CPU to compile cold.
 
     Args:
         batch_size: samples per rollout.
@@ -58,7 +61,7 @@ def fast_compile_options(batch_size: int, requires_grad: bool = False) -> dict:
     if int(batch_size) != batch_size or batch_size < 1:
         raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
     if requires_grad and batch_size < 64:
-        return {"chunk_steps": 10, "layout": "batch-first"}
+        return {"chunk_steps": 1, "layout": "batch-first"}
     if batch_size < Arm.EAGER_BATCH_LAST_MIN:
         return {"chunk_steps": 10, "layout": "batch-first"}
     return {"chunk_steps": 1, "layout": "batch-last"}
