@@ -269,15 +269,24 @@ def _preparation_weights(init: PreparationInit, n: int, m: int, gen: torch.Gener
 
 
 # ---------------------------------------------------------------------- dynamics
-def rate(x: torch.Tensor) -> torch.Tensor:
-    """The firing rate ``r = tanh(x)`` of eqs. (8) and (10), computed as ``2 sigmoid(2x) - 1``.
+_RATE_BY_SIGMOID_MIN = 8192
+"""Elements from which ``rate`` computes tanh through the sigmoid (docs/performance.md)."""
 
-    The same function (to within 2e-7 in float32, 4e-16 in float64), about twice as fast on a
-    CPU, where ``torch.tanh`` costs 3.7 times ``torch.sigmoid`` (docs/performance.md); the
-    recurrences evaluate it 371 times per episode, the node-perturbation eligibility once more
-    per preparation step. Every rate of the networks goes through here.
+
+def rate(x: torch.Tensor) -> torch.Tensor:
+    """The firing rate ``r = tanh(x)`` of eqs. (8) and (10).
+
+    On a large batch (at least 8192 elements: 41 samples of 200 neurons) computed as
+    ``2 sigmoid(2x) - 1``, the same function to within 2e-7 in float32 (4e-16 in float64) and
+    about twice as fast on a CPU, where ``torch.tanh`` costs 3.7 times ``torch.sigmoid``
+    (docs/performance.md): the recurrences evaluate it 371 times per episode and the
+    node-perturbation eligibility once more per preparation step. On a small batch, where
+    each operation costs its overhead, one ``torch.tanh``. Every rate of the networks goes
+    through here.
     """
-    return torch.sigmoid(2.0 * x) * 2.0 - 1.0
+    if x.numel() >= _RATE_BY_SIGMOID_MIN:
+        return torch.sigmoid(2.0 * x) * 2.0 - 1.0
+    return torch.tanh(x)
 
 
 def _check_tensor(x, name: str, want: tuple, ref: torch.Tensor) -> torch.Tensor:
