@@ -44,7 +44,8 @@ with torch.no_grad():
 def run(n):
     if grad:
         v = u[:n].clone().requires_grad_(True)
-        arm.rollout(s0, v, record=False).q.sum().backward()
+        s = arm.rollout(s0, v, record=False)
+        (s.q.sum() + s.activation.sum()).backward()
     else:
         with torch.no_grad():
             arm.rollout(s0, u[:n], record=False)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import torch
 
-from neuromotor.generalization import generalize
+from neuromotor.generalization.experiment import generalize
 from neuromotor.pretrained import run_dir
 
 

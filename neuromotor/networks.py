@@ -273,7 +273,7 @@ _RATE_BY_SIGMOID_MIN = 8192
 """Elements from which ``rate`` computes tanh through the sigmoid (docs/performance.md)."""
 
 
-def rate(x: torch.Tensor) -> torch.Tensor:
+def rate(x: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
     """The firing rate ``r = tanh(x)`` of eqs. (8) and (10).
 
     On a large batch (at least 8192 elements: 41 samples of 200 neurons) computed as
@@ -285,8 +285,8 @@ def rate(x: torch.Tensor) -> torch.Tensor:
     through here.
     """
     if x.numel() >= _RATE_BY_SIGMOID_MIN:
-        return torch.sigmoid(2.0 * x) * 2.0 - 1.0
-    return torch.tanh(x)
+        return torch.sub(torch.sigmoid(2.0 * x) * 2.0, 1.0, out=out)
+    return torch.tanh(x, out=out)
 
 
 def _check_tensor(x, name: str, want: tuple, ref: torch.Tensor) -> torch.Tensor:
@@ -366,7 +366,15 @@ class _PreparationStage:
         """``x_p(t1)`` (batch, N), the execution network's initial state (no trajectory kept)."""
         return self._prepare(u, noise, steps, record=False)
 
-    def _prepare(self, u, noise, steps, record):
+    def trajectory_and_rates(
+        self, u: torch.Tensor, noise: torch.Tensor | None = None, steps: int | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``forward``'s trajectory x_p (steps + 1, batch, N) and the rates ``r_{t-1} =
+        tanh(x_p[t-1])`` (steps, batch, N) the updates used (the node-perturbation eligibility
+        needs them; keeping them saves computing them again)."""
+        return self._prepare(u, noise, steps, record=True, rates=True)
+
+    def _prepare(self, u, noise, steps, record, rates=False):
         J, B, b = self.J_p, self.B_p, self.b_p
         u = _check_tensor(u, "u", (None, B.shape[1]), J)
         if noise is not None:
@@ -381,14 +389,35 @@ class _PreparationStage:
         c = a * torch.addmm(b, u, B.T)  # (batch, N)
         g = a if self.noise_in_drive else 1.0
         aJT = (a * J.T).contiguous()
-        x = torch.zeros(u.shape[0], self.n_neurons, dtype=J.dtype, device=J.device)
-        xs = [x]
+        shape = (u.shape[0], self.n_neurons)
+        # without autograd a recorded run writes straight into its output buffers
+        into = record and not (torch.is_grad_enabled() and (J.requires_grad or u.requires_grad))
+        if into:
+            xs = torch.empty((steps + 1, *shape), dtype=J.dtype, device=J.device)
+            xs[0].zero_()
+            x = xs[0]
+        else:
+            x = torch.zeros(shape, dtype=J.dtype, device=J.device)
+            xs = [x]
+        rs = torch.empty((steps, *shape), dtype=J.dtype, device=J.device) if rates and into else []
         for t in range(steps):
             c_t = c if noise is None else torch.add(c, noise[t], alpha=g)
-            x = torch.addmm(torch.add(c_t, x, alpha=1.0 - a), rate(x), aJT)  # eqs. (7)-(8)
-            if record:
-                xs.append(x)
-        return torch.stack(xs) if record else x
+            r = rate(x, out=rs[t]) if rates and into else rate(x)
+            if rates and not into:
+                rs.append(r)
+            x_new = torch.add(c_t, x, alpha=1.0 - a)
+            if into:
+                x = torch.addmm(x_new, r, aJT, out=xs[t + 1])  # eqs. (7)-(8)
+            else:
+                x = torch.addmm(x_new, r, aJT)
+                if record:
+                    xs.append(x)
+        if not record:
+            return x
+        x_p = xs if into else torch.stack(xs)
+        if rates:
+            return x_p, rs if into else torch.stack(rs)
+        return x_p
 
 
 class _ExecutionStage:

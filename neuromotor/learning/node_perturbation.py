@@ -366,7 +366,11 @@ class Eligibility:
 
 
 def eligibility(
-    noise: torch.Tensor, x_p: torch.Tensor, u: torch.Tensor, weights: torch.Tensor
+    noise: torch.Tensor,
+    x_p: torch.Tensor,
+    u: torch.Tensor,
+    weights: torch.Tensor,
+    r_prev: torch.Tensor | None = None,
 ) -> Eligibility:
     """``sum_b w_b e_b`` for a batch of episodes, each sum one matrix product.
 
@@ -375,6 +379,8 @@ def eligibility(
         x_p: (T + 1, batch, N) preparation potentials, ``x_p[0] = 0`` (``PreparationRNN.forward``).
         u: (batch, M) preparation inputs (constant over the preparation).
         weights: (batch,) per-episode weights w_b, e.g. ``(R_b - R0_b) / batch``.
+        r_prev: (T, batch, N) the rates ``tanh(x_p[:-1])``, if the caller kept them
+            (``PreparationRNN.trajectory_and_rates``); computed from x_p otherwise.
 
     Returns:
         ``Eligibility`` of shapes (N, N), (N, M), (N,).
@@ -386,7 +392,10 @@ def eligibility(
         raise ValueError(
             f"u must be ({B}, M) and weights ({B},), got {tuple(u.shape)}, {tuple(weights.shape)}"
         )
-    r_prev = rate(x_p[:-1])  # r_{t-1}, eq. (8)
+    if r_prev is None:
+        r_prev = rate(x_p[:-1])  # r_{t-1}, eq. (8)
+    elif r_prev.shape != (T, B, N):
+        raise ValueError(f"r_prev must have shape {(T, B, N)}, got {tuple(r_prev.shape)}")
     wg = noise * weights[None, :, None]
     # eq. (15) as one (N, T B) x (T B, N) product (a plain mm: einsum was 4x slower here)
     e_J = wg.reshape(T * B, N).T @ r_prev.reshape(T * B, N)
@@ -409,13 +418,18 @@ def perturbed_rollout(
         loss: (batch,) eq. (32), m^2; x_p: (T + 1, batch, N) potentials; u: (batch, M) inputs;
         error_mm: (batch,) final distance to the targets, mm.
     """
+    return _perturbed_rollout(reacher, prep_net, targets, noise)[:4]
+
+
+def _perturbed_rollout(reacher, prep_net, targets, noise):
+    """`perturbed_rollout`, and the preparation's rates r_{t-1} (T, batch, N) as a fifth."""
     with torch.no_grad():
         u = reacher.task.input(targets)
-        x_p = prep_net(u, noise)
+        x_p, r_prev = prep_net.trajectory_and_rates(u, noise)
         p, v = reacher.final_hand(x_p[-1])
         loss = reacher.task.loss(p, v, targets)
         error_mm = reacher.task.final_error_mm(p, targets)
-    return loss, x_p, u, error_mm
+    return loss, x_p, u, error_mm, r_prev
 
 
 # ---------------------------------------------------------------------- the learner
@@ -592,7 +606,7 @@ class NodePerturbation:
                 idx = torch.cat([idx, torch.arange(n, device=self.device)])
                 noise[:, n_noisy:].zero_()
         targets = self.targets[idx]
-        loss, x_p, u, error_mm = perturbed_rollout(self.reacher, self.net, targets, noise)
+        loss, x_p, u, error_mm, r_prev = _perturbed_rollout(self.reacher, self.net, targets, noise)
         if not torch.isfinite(loss).all():
             raise FloatingPointError("non-finite loss in a node-perturbation rollout")
         R = -loss  # eq. (32): L = -R
@@ -617,7 +631,7 @@ class NodePerturbation:
             else:  # the sum over targets of each target's mean over its K_k draws, over n
                 draws = torch.bincount(tgt, minlength=n).to(adv)[tgt]
                 w[:n_noisy] = -adv * gain / (n * draws * sig_k[tgt] ** 2)
-        e = eligibility(noise, x_p, u, w)
+        e = eligibility(noise, x_p, u, w, r_prev)
         return e, {
             "episodes": len(idx),
             "loss": float(loss[:n_noisy].mean()),
