@@ -99,12 +99,9 @@ def make_arm(
 ) -> Arm:
     """The arm to time; ``compile`` switches on ``Arm.compile(chunk_steps)``, ``cpp_wrapper``
     asks Inductor for a C++ (instead of Python) wrapper around the compiled kernels, ``layout``
-    picks the compiled step's tensor layout (batch-last: rigid tendon only; the compliant arm
-    keeps batch-first)."""
+    picks the compiled step's tensor layout (both tendon models)."""
     arm = Arm(tendon=TENDONS[tendon]()).to(dtype)
     if compile:
-        if tendon != "rigid":
-            layout = "batch-first"
         arm.compile(chunk_steps=chunk_steps, cpp_wrapper=cpp_wrapper, layout=layout)
     return arm
 
@@ -236,7 +233,7 @@ def _parser() -> argparse.ArgumentParser:
         "--layout",
         choices=["batch-first", "batch-last"],
         default="batch-first",
-        help="with --compile: tensor layout of the compiled step (batch-last: rigid tendon)",
+        help="with --compile: tensor layout of the compiled step",
     )
     p.add_argument(
         "--fast",
@@ -320,8 +317,6 @@ def main(argv: list[str] | None = None) -> int:
                     from neuromotor.plant.arm import fast_compile_options
 
                     opts = fast_compile_options(batch, requires_grad=mode == "bptt")
-                    if tendon != "rigid":
-                        opts["layout"] = "batch-first" if batch < 16 else opts["layout"]
                     arm = Arm(tendon=TENDONS[tendon]()).to(dtype).compile(**opts)
                     warmup = max(20, opts["chunk_steps"])
                 if compile:  # fresh compile caches: each configuration compiles in its warm-up
