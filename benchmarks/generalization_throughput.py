@@ -40,7 +40,11 @@ def main(argv=None) -> dict:
     ap.add_argument("--json", metavar="PATH")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    from neuromotor.reproduce import _TARGET_SAMPLE_SEED, _uniform_in_circle, _write_targets
+    from neuromotor.experiments._context import (
+        TARGET_SAMPLE_SEED as _TARGET_SAMPLE_SEED,
+    )
+    from neuromotor.experiments._context import uniform_in_circle as _uniform_in_circle
+    from neuromotor.experiments._context import write_targets as _write_targets
 
     compile_plant = {"auto": None, "yes": True, "no": False}[args.compile]
     info = {

@@ -426,9 +426,8 @@ def _perturbed_rollout(reacher, prep_net, targets, noise):
     with torch.no_grad():
         u = reacher.task.input(targets)
         x_p, r_prev = prep_net.trajectory_and_rates(u, noise)
-        p, v = reacher.final_hand(x_p[-1])
-        loss = reacher.task.loss(p, v, targets)
-        error_mm = reacher.task.final_error_mm(p, targets)
+        outcome = reacher.outcome(x_p[-1], targets)
+        loss, error_mm = outcome.loss, outcome.error_mm
     return loss, x_p, u, error_mm, r_prev
 
 
