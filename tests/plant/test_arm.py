@@ -19,55 +19,105 @@ def arms():
     }
 
 
-def _passive_case(arm, integrator=None, substeps=1):
+PASSIVE_RUNS = {
+    "semi-implicit": (CompliantTendon, SemiImplicitEuler, 1),
+    "semi-implicit-x2": (CompliantTendon, SemiImplicitEuler, 2),
+    "rk4-x2": (CompliantTendon, RK4, 2),
+    "rigid": (RigidTendon, SemiImplicitEuler, 1),
+}
+
+
+@pytest.fixture(scope="module")
+def passive_runs():
+    """OpenSim's passive case run by each arm of PASSIVE_RUNS (float64, dt = 1 ms), cached."""
+    cache = {}
+
+    def run(name, dtype=torch.float64):
+        if (name, dtype) not in cache:
+            tendon, integrator, substeps = PASSIVE_RUNS[name]
+            arm = Arm(tendon=tendon(), integrator=integrator(), substeps=substeps).to(dtype)
+            cache[name, dtype] = _passive_case(arm, dtype)
+        return cache[name, dtype]
+
+    return run
+
+
+def _passive_case(arm, dtype=torch.float64):
     case = read_json("thelen_forward_sim_cases.json")["cases"]["passive"]
-    if integrator is not None:
-        arm = Arm(tendon=arm.tendon, integrator=integrator, substeps=substeps).double()
-    q0 = torch.tensor([case["q0_deg"]], dtype=torch.float64) * DEG
+    q0 = torch.tensor([case["q0_deg"]], dtype=dtype) * DEG
     state = arm.rest_state(q0, case["a0_all"])
     steps = int(round(case["t_end"] / arm.dt))
-    u = torch.zeros(steps, 1, 9, dtype=torch.float64)
+    u = torch.zeros(steps, 1, 9, dtype=dtype)
     with torch.no_grad():
         return arm.rollout(state, u)
 
 
+def _at_reference_times(traj, values):
+    ref = read_csv("thelen_forward_sim_passive.csv")
+    return np.interp(ref["time_s"], traj.time_s.double().numpy(), values.double().numpy())
+
+
 def _rms_deg(traj):
     ref = read_csv("thelen_forward_sim_passive.csv")
-    t = traj.time_s.numpy()
     err = []
     for j, col in enumerate(["shoulder_elv_deg", "elbow_flexion_deg"]):
-        ours = np.interp(ref["time_s"], t, traj.q[:, 0, j].numpy() / DEG)
+        ours = _at_reference_times(traj, traj.q[:, 0, j] / DEG)
         err.append(np.sqrt(np.mean((ours - ref[col]) ** 2)))
     return err
 
 
-@pytest.mark.parametrize(
-    "integrator, substeps, rms_deg",
-    [(SemiImplicitEuler(), 1, 2.0), (SemiImplicitEuler(), 2, 2.0), (RK4(), 2, 2.0)],
-    ids=["semi-implicit", "semi-implicit-x2", "rk4-x2"],
-)
-def test_passive_simulation_matches_opensim_compliant(arms, integrator, substeps, rms_deg):
-    # the issue's bound: joint-angle RMS error over 0.3 s at most 2 deg. Measured: 0.05/0.35
-    # (semi-implicit), 0.05/0.14 (x2), 0.17/1.12 (RK4 x2; RK4 at 1 sub-step gives 2.2 deg at the
-    # elbow because its stages see the fibre length held at the step's start, see docs)
-    traj = _passive_case(arms["compliant"], integrator, substeps)
-    rms = _rms_deg(traj)
-    assert max(rms) <= rms_deg, rms
-
-
-def test_initial_fibre_state_matches_opensim(arms):
+def _max_tendon_force_error_N(traj, names):
     ref = read_csv("thelen_forward_sim_passive.csv")
-    traj = _passive_case(arms["compliant"])
+    return max(
+        np.abs(
+            _at_reference_times(traj, traj.tendon_force_N[:, 0, k]) - ref[f"{m}_tendon_force_N"]
+        ).max()
+        for k, m in enumerate(names)
+    )
+
+
+# Measured against OpenSim's passive run (docs/validation.md's table, float64, this machine):
+# joint-angle RMS shoulder / elbow (deg) and the largest tendon-force error over the 0.3 s and
+# the 9 muscles (N). The bounds are about 1.5 times these.
+@pytest.mark.parametrize(
+    "name, rms_bound_deg, force_bound_N",
+    [
+        ("semi-implicit", (0.08, 0.53), 3.5),  # 0.052 / 0.350 deg, 2.35 N (DELT1)
+        ("semi-implicit-x2", (0.075, 0.21), 1.9),  # 0.049 / 0.137 deg, 1.25 N (DELT1)
+        ("rk4-x2", (0.25, 1.7), 3.9),  # 0.167 / 1.119 deg, 2.60 N (DELT1); RK4's stages see
+        # the fibre length held at the step's start (operator splitting, docs/validation.md)
+    ],
+)
+def test_passive_simulation_matches_opensim_compliant(
+    arms, passive_runs, name, rms_bound_deg, force_bound_N
+):
+    traj = passive_runs(name)
+    rms = _rms_deg(traj)
+    assert rms[0] <= rms_bound_deg[0] and rms[1] <= rms_bound_deg[1], rms
+    assert max(rms) <= 2.0  # the project's goal for the compliant model
+    force_err = _max_tendon_force_error_N(traj, arms["compliant"].muscle_names)
+    assert force_err <= force_bound_N, force_err
+
+
+@pytest.mark.parametrize("rtol", [5e-4])  # measured: 3.0e-4 (TRIlong, 0.034 N of 113.8 N)
+def test_initial_fibre_state_matches_opensim(arms, passive_runs, rtol):
+    ref = read_csv("thelen_forward_sim_passive.csv")
+    traj = passive_runs("semi-implicit")
     for j, name in enumerate(arms["compliant"].muscle_names):
         f_ref = ref[f"{name}_tendon_force_N"][0]
         f = traj.tendon_force_N[0, 0, j].item()
-        assert abs(f - f_ref) <= max(0.01 * abs(f_ref), 0.5), (name, f, f_ref)
+        assert abs(f - f_ref) <= rtol * abs(f_ref), (name, f, f_ref)
 
 
-def test_rigid_tendon_passive_simulation_runs_close(arms):
-    # reported in the docs; here only a sanity bound (the rigid model is an approximation)
-    rms = _rms_deg(_passive_case(arms["rigid"]))
-    assert max(rms) < 10.0, rms
+@pytest.mark.parametrize("rms_bound_deg, force_bound_N", [((0.72, 1.25), 36.0)])
+def test_rigid_tendon_passive_simulation_runs_close(arms, passive_runs, rms_bound_deg,
+                                                    force_bound_N):  # fmt: skip
+    # measured: 0.477 / 0.822 deg RMS and 24.4 N (BIClong): the rigid tendon ignores a tendon
+    # stretch of a few mm, which changes the passive fibre forces
+    traj = passive_runs("rigid")
+    rms = _rms_deg(traj)
+    assert rms[0] <= rms_bound_deg[0] and rms[1] <= rms_bound_deg[1], rms
+    assert _max_tendon_force_error_N(traj, arms["rigid"].muscle_names) <= force_bound_N
 
 
 @pytest.mark.parametrize("tendon", ["rigid", "compliant"])
@@ -123,12 +173,17 @@ def test_activation_settles_to_the_excitation(arms):
     )
 
 
-@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
-def test_dtypes(dtype):
-    arm = Arm().to(dtype)
-    s0 = arm.rest_state(torch.tensor([[0.8, 1.4]], dtype=dtype), 0.05)
-    out = arm.rollout(s0, torch.full((10, 1, 9), 0.2, dtype=dtype), record=False)
-    assert out.q.dtype == dtype and torch.isfinite(out.q).all()
+@pytest.mark.parametrize(
+    "name, q_atol_deg, force_atol_N",
+    [("semi-implicit", 1.6e-4, 0.02), ("rigid", 8e-5, 1e-3)],
+)  # measured on OpenSim's passive case: 8.0e-5 deg, 0.010 N (compliant); 4.0e-5 deg, 4.6e-4 N
+def test_float32_follows_float64(passive_runs, name, q_atol_deg, force_atol_N):
+    t32, t64 = passive_runs(name, torch.float32), passive_runs(name)
+    assert t32.q.dtype == torch.float32 and t64.q.dtype == torch.float64
+    dq = (t32.q.double() - t64.q).abs().max() / DEG
+    df = (t32.tendon_force_N.double() - t64.tendon_force_N).abs().max()
+    assert dq <= q_atol_deg and df <= force_atol_N, (float(dq), float(df))
+    assert (t32.q.double() - t64.q).abs().max() > 0  # really computed in float32
 
 
 def test_bad_inputs(arms):

@@ -202,8 +202,12 @@ def test_activation_matches_opensim_forward_simulation(muscles, h, atol):
     assert ref[-1].eq(0.01).all()
 
 
-@pytest.mark.parametrize("substeps, atol_m, atol_N", [(20, 2e-5, 1.5)])
-def test_compliant_fiber_matches_opensim_forward_simulation(muscles, substeps, atol_m, atol_N):
+# measured (20 sub-steps): fibre length within 1.34e-5 m; tendon force within 4.4% of the force
+# where it exceeds 5 N (BRA), and within 8.8e-4 of each muscle's F0 everywhere (DELT1, 1.07 N of
+# 1219 N; below 5 N, in the toe region, TRIlat's 0.57 N is off by 0.10 N)
+@pytest.mark.parametrize("substeps, atol_m, rtol, rtol_F0", [(20, 2e-5, 0.065, 1.5e-3)])
+def test_compliant_fiber_matches_opensim_forward_simulation(muscles, substeps, atol_m, rtol,
+                                                            rtol_F0):  # fmt: skip
     """OpenSim's passive run: l_MT(t) recovered from its (l_M, F_T), our fibre ODE re-integrated."""
     m, c = muscles, muscles.curves
     d = read_csv("thelen_forward_sim_passive.csv")
@@ -225,7 +229,10 @@ def test_compliant_fiber_matches_opensim_forward_simulation(muscles, substeps, a
     lengths = torch.stack(lengths)
     assert (lengths - l_ref).abs().max() < atol_m
     force = tendon.forces(m, act, lengths, l_mt, 0 * l_mt).tendon_force_N
-    assert (force - f_ref).abs().max() < atol_N
+    err = (force - f_ref).abs()
+    large = f_ref.abs() > 5.0
+    assert (err[large] / f_ref.abs()[large]).max() < rtol
+    assert (err / m.max_isometric_force_N).max() < rtol_F0
 
 
 def test_pennation_bounds(muscles):

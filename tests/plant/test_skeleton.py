@@ -7,8 +7,9 @@ import math
 import numpy as np
 import pytest
 import torch
+from numpy.polynomial import chebyshev as Ch
 
-from neuromotor.plant.data import read_csv
+from neuromotor.plant.data import read_csv, read_json
 from neuromotor.plant.skeleton import JointLimits, Skeleton
 
 F64 = torch.float64
@@ -43,9 +44,11 @@ def _random_states(n: int, seed: int, beyond_deg: float = 0.0):
 
 
 # ---------------------------------------------------------------------------- OpenSim agreement
+# Bounds near docs/validation.md's measured maxima over the 182 grid postures (float64):
+# M11 4.4e-6, M12 = M21 1.3e-5 relative, M22 2e-16 (a constant); G1 0.74 mN m, G2 0.026 mN m.
 @pytest.mark.parametrize(
-    "entry, ij, rel_tol", [("M11", (0, 0), 0.03), ("M12", (0, 1), 0.03), ("M21", (1, 0), 0.03),
-                           ("M22", (1, 1), 0.03)]
+    "entry, ij, rel_tol", [("M11", (0, 0), 1e-5), ("M12", (0, 1), 2.5e-5), ("M21", (1, 0), 2.5e-5),
+                           ("M22", (1, 1), 1e-14)]
 )  # fmt: skip
 def test_mass_matrix_matches_opensim(skel, grid, entry, ij, rel_tol):
     q, d = grid
@@ -55,15 +58,77 @@ def test_mass_matrix_matches_opensim(skel, grid, entry, ij, rel_tol):
     assert skel.fit_report()[entry] == pytest.approx(rel.max(), rel=1e-9, abs=1e-15)
 
 
-@pytest.mark.parametrize("tol_Nm", [0.2])
+@pytest.mark.parametrize("tol_Nm", [(1.5e-3, 5e-5)])
 def test_gravity_matches_opensim(skel, grid, tol_Nm):
     q, d = grid
     g = np.stack([d["gravity_genforce_shoulder_Nm"], d["gravity_genforce_elbow_Nm"]], -1)
     G = skel.gravity(q).numpy()
-    assert np.abs(G + g).max() < tol_Nm  # G is the left-hand-side term, G = -g
-    # not a textbook pendulum: OpenSim's gravity torque is non-zero with the arm hanging
-    np.testing.assert_allclose(G[0], [1.119561, 0.263285], atol=tol_Nm)
-    assert skel.fit_report()["gravity_Nm"] == pytest.approx(np.abs(G + g).max(), rel=1e-9)
+    err = np.abs(G + g).max(0)  # G is the left-hand-side term, G = -g
+    assert (err < np.array(tol_Nm)).all(), err
+    report = skel.fit_report()
+    assert report["gravity_shoulder_Nm"] == pytest.approx(err[0], rel=1e-9)
+    assert report["gravity_elbow_Nm"] == pytest.approx(err[1], rel=1e-9)
+    assert report["gravity_Nm"] == pytest.approx(err.max(), rel=1e-9)
+    # OpenSim's second column, from finite differences of the potential energy, agrees too
+    g_pe = np.stack(
+        [d["gravity_genforce_shoulder_Nm_from_PE"], d["gravity_genforce_elbow_Nm_from_PE"]], -1
+    )
+    assert (np.abs(G + g_pe).max(0) < np.array(tol_Nm)).all()
+
+
+def _potential_from_kinematics(d_kin) -> tuple[np.ndarray, np.ndarray]:
+    """g * (m y_COM) of the humerus and of the forearm with the hand, on the grid, J.
+
+    From OpenSim data other than the dynamics table: the bodies' masses
+    (segments_mobl41.json) and their COM heights in the thorax frame (the kinematics table; y is
+    vertical, up).
+    """
+    bodies = read_json("segments_mobl41.json")["bodies"]
+    m_forearm = sum(bodies[b]["mass"] for b in ("ulna", "radius", "proximal_row", "hand"))
+    g = 9.80665
+    return (
+        g * bodies["humerus"]["mass"] * d_kin["humerus_com_y"],
+        g * m_forearm * d_kin["forearm_hand_com_y"],
+    )
+
+
+@pytest.mark.parametrize("tol_elbow_Nm, tol_shoulder_Nm", [(6e-5, 0.15)])
+def test_gravity_is_the_slope_of_the_opensim_body_heights(skel, grid, tol_elbow_Nm,
+                                                          tol_shoulder_Nm):  # fmt: skip
+    """G = dV/dq with V from OpenSim's masses and COM positions, not from its dynamics table.
+
+    The forearm turns about an axis fixed in the humerus, so at a fixed shoulder angle its COM
+    height is exactly ``a + b cos q2 + c sin q2``: fitted per grid row and differentiated, it
+    gives the elbow torque (measured: within 3.1e-5 N m of the skeleton's over the grid). Not a
+    textbook pendulum: with the arm hanging (q = 0) the forearm COM is not below the elbow axis
+    and the elbow torque is 0.263 N m. The shoulder torque from the humerus and forearm COMs
+    (degree-8 Chebyshev fit along the shoulder angle) misses the shoulder girdle (clavicle and
+    scapula, 0.86 kg, which move with shoulder_elv through coupler constraints): measured 0.099
+    N m off, 0.8% of the largest shoulder torque.
+    """
+    q, d = grid
+    kin = read_csv("mobl41_grid_kinematics_thorax_frame.csv")
+    for col in ("shoulder_elv_deg", "elbow_flexion_deg"):
+        assert np.array_equal(kin[col], d[col])
+    q1, q2 = np.unique(kin["shoulder_elv_deg"]), np.unique(kin["elbow_flexion_deg"])
+    assert kin["shoulder_elv_deg"].reshape(len(q1), len(q2))[:, 0].tolist() == q1.tolist()
+    V_humerus, V_forearm = (v.reshape(len(q1), len(q2)) for v in _potential_from_kinematics(kin))
+    G = skel.gravity(q).numpy().reshape(len(q1), len(q2), 2)
+
+    x2 = np.radians(q2)
+    basis = np.stack([np.ones_like(x2), np.cos(x2), np.sin(x2)], 1)
+    coef = np.linalg.lstsq(basis, V_forearm.T, rcond=None)[0]
+    assert np.abs(basis @ coef - V_forearm.T).max() < 1e-4  # a rotation about a fixed axis
+    dV2 = (np.stack([0 * x2, -np.sin(x2), np.cos(x2)], 1) @ coef).T
+    assert np.abs(dV2 - G[..., 1]).max() < tol_elbow_Nm
+    assert G[0, 0, 1] == pytest.approx(dV2[0, 0], abs=tol_elbow_Nm)
+    assert dV2[0, 0] > 0.25  # hanging: non-zero
+
+    x1 = np.radians(q1)
+    coef1 = Ch.chebfit(x1, V_humerus + V_forearm, 8)
+    dV1 = Ch.chebval(x1, Ch.chebder(coef1)).T  # (shoulder, elbow)
+    assert np.abs(dV1 - G[..., 0]).max() < tol_shoulder_Nm
+    assert dV1[0, 0] > 1.0 and G[0, 0, 0] > 1.0  # hanging: non-zero
 
 
 # ---------------------------------------------------------------------------- structure of M
