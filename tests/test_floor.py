@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import json
 import math
 
@@ -21,6 +22,7 @@ from neuromotor.networks import ExecutionInit, ExecutionRNN
 from neuromotor.plant.arm import Arm
 from neuromotor.rollout import Reacher
 from neuromotor.task import CenterOutTask
+from neuromotor.units import MM
 
 STEPS = 60  # short reaches keep these tests fast; the floor itself uses 270
 
@@ -85,8 +87,21 @@ def test_optimizer_lowers_the_loss_and_reports_a_reevaluation(reacher, task, opt
     assert torch.equal(res.final_error_mm, err)
     assert torch.equal(res.loss, loss)
     assert torch.equal(res.final_speed_mps, speed)
-    assert (res.sensitivity_mm > 0).all()
-    assert (res.sensitivity_frobenius_mm >= res.sensitivity_mm * (1 - 1e-5)).all()
+    # the sensitivities are the norms of d p_final / d x_e(0) at the returned states: here
+    # the Jacobian comes from autograd of each target's own reach (float64)
+    arm64 = Arm().double()
+    r64 = Reacher(
+        CenterOutTask(arm64.kinematics), copy.deepcopy(reacher.exec_net).double(), arm64, STEPS
+    )
+    for k in range(2):
+        x = res.x_e0[k : k + 1].double()
+        J = torch.autograd.functional.jacobian(lambda x: r64.final_hand(x)[0][0], x)[:, 0] / MM
+        torch.testing.assert_close(
+            res.sensitivity_mm[k].double(), torch.linalg.matrix_norm(J, ord=2), rtol=1e-3, atol=0
+        )
+        torch.testing.assert_close(
+            res.sensitivity_frobenius_mm[k].double(), torch.linalg.norm(J), rtol=1e-3, atol=0
+        )
 
 
 def test_sensitivity_predicts_a_small_perturbation(reacher, task):

@@ -60,11 +60,21 @@ def test_gramian_solves_its_lyapunov_equation(system, horizon_s, rel_tol):
 
 
 @pytest.mark.parametrize("horizon_s", [None, T2_S])
-def test_gramian_is_symmetric_positive_semidefinite(system, horizon_s):
+@pytest.mark.parametrize("rel_tol", [2e-13])  # measured 6.1e-14 (None), 6.2e-14 (T2_S)
+def test_gramian_matches_the_eigendecomposition_closed_form(system, horizon_s, rel_tol):
+    """With A = S diag(lam) S^-1 and W = S^-1, Q = W^T [(S^T C^T C S)_ij f_ij] W, where
+    f_ij = -1 / (lam_i + lam_j) (T = inf) or expm1((lam_i + lam_j) T) / (lam_i + lam_j): the
+    integral done mode by mode, independently of the Lyapunov solver (cond(S) = 325 here)."""
     _, A, V = system
+    lam, S = np.linalg.eig(A)
+    W = np.linalg.inv(S)
+    L = lam[:, None] + lam[None, :]
+    f = -1.0 / L if horizon_s is None else np.expm1(L * horizon_s) / L
+    expected = W.T @ ((S.T @ V.T @ V @ S) * f) @ W
+    assert np.abs(expected.imag).max() < 1e-15  # a real matrix, to rounding
     Q = observability_gramian(A, V, horizon_s=horizon_s).numpy()
-    assert np.array_equal(Q, Q.T)
-    evals = np.linalg.eigvalsh(Q)
+    assert np.linalg.norm(Q - expected.real) / np.linalg.norm(Q) < rel_tol
+    evals = np.linalg.eigvalsh(Q)  # positive semi-definite: an integral of squares
     assert evals.min() >= -1e-12 * evals.max()
 
 

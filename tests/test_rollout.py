@@ -111,17 +111,38 @@ def test_gradient_reaches_preparation_weights(task64, nets64, arm64):
     assert float(prep.B_p.grad.abs().max()) > 0
 
 
-def test_one_rnn_as_both_stages(task64, arm64):
+def test_one_rnn_reaches_as_a_two_rnn_pair_with_its_weights(task64, arm64):
+    """A OneRNN prepares with (J_p, B_p, b_p) and executes with (J_p, b_p, V_e): the same reach
+    as a PreparationRNN with (J_p, B_p, b_p) beside an ExecutionRNN with (J_p, b_p, V_e)."""
     one = OneRNN(generator=4, dtype=F64)
-    reacher = Reacher(task64, one, arm64, execution_steps=20)
+    prep = PreparationRNN(generator=0, dtype=F64)
+    exe = ExecutionRNN(generator=0, dtype=F64)
+    with torch.no_grad():
+        for dst, src in ((prep.J_p, one.J_p), (prep.B_p, one.B_p), (prep.b_p, one.b_p)):
+            dst.copy_(src)
+        for dst, src in ((exe.J_e, one.J_p), (exe.b_e, one.b_p), (exe.V_e, one.V_e)):
+            dst.copy_(src)
+    steps = 20
+    one_reacher = Reacher(task64, one, arm64, execution_steps=steps)
+    pair = Reacher(task64, exe, arm64, execution_steps=steps)
     targets = task64.targets(dtype=F64)[:2]
     noise = torch.randn(101, 2, 200, generator=torch.Generator().manual_seed(0), dtype=F64)
     with torch.no_grad():
-        clean, x0 = reacher.loss_from_inputs(one, targets)
-        noisy, x0n = reacher.loss_from_inputs(one, targets, noise)
-    assert torch.isfinite(clean).all() and torch.isfinite(noisy).all()
-    assert not torch.equal(x0, x0n)
-    assert torch.equal(reacher.final_hand(x0)[0], reacher.final_hand(x0.clone())[0])
+        for n in (None, 0.05 * noise):
+            loss_one, x0_one = one_reacher.loss_from_inputs(one, targets, n)
+            loss_pair, x0_pair = pair.loss_from_inputs(prep, targets, n)
+            torch.testing.assert_close(x0_one, x0_pair, rtol=1e-13, atol=1e-13)
+            torch.testing.assert_close(loss_one, loss_pair, rtol=1e-12, atol=0)
+        clean = one_reacher.loss_from_inputs(one, targets)[0]
+        assert (loss_one - clean).abs().min() > 0  # the noise changed the reaches
+        # and both equal eqs. (9)-(11) written out from x_e(0)
+        x_e, z = one.execute(x0_one, steps)
+        x, alpha = x0_one, one.alpha
+        for k in range(steps):
+            r = torch.tanh(x)
+            torch.testing.assert_close(z[k], (r @ one.V_e.T).clamp(0, 1), rtol=1e-13, atol=1e-14)
+            x = (1 - alpha) * x + alpha * (r @ one.J_p.T + one.b_p)
+            torch.testing.assert_close(x_e[k + 1], x, rtol=1e-13, atol=1e-13)
 
 
 def test_bad_construction_and_inputs(task64, nets64, arm64):
