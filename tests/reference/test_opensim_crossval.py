@@ -79,11 +79,15 @@ FRESH_CASE = {
 """A case not saved in data/: moving start, shoulder 20 -> 40.9 deg (clear of the TRIlong jump)."""
 
 
-def _read_case(name: str) -> dict[str, np.ndarray]:
-    with open(DATA / f"{name}.csv") as fh:
+def _read_case_file(path) -> dict[str, np.ndarray]:
+    with open(path) as fh:
         header = fh.readline().strip().split(",")
-    values = np.loadtxt(DATA / f"{name}.csv", delimiter=",", skiprows=1)
+    values = np.loadtxt(path, delimiter=",", skiprows=1)
     return {c: values[:, j] for j, c in enumerate(header)}
+
+
+def _read_case(name: str) -> dict[str, np.ndarray]:
+    return _read_case_file(DATA / f"{name}.csv")
 
 
 def _arm(geometry: str, substeps: int = 1) -> Arm:
@@ -186,3 +190,23 @@ def test_compliant_arm_matches_a_fresh_opensim_case(
     ref = opensim_forward(FRESH_CASE)
     rms = joint_rms(arms[geometry, 1], FRESH_CASE, ref)
     assert all(r <= RMS_FACTOR * m for r, m in zip(rms, measured_deg, strict=True)), rms
+
+
+@pytest.mark.opensim
+def test_simulate_command_matches_a_fresh_opensim_case(opensim_forward, tmp_path, capsys):
+    """`neuromotor simulate` with the fresh case's settings (a moving start) against OpenSim."""
+    from neuromotor.cli import main
+
+    out = tmp_path / "sim.csv"
+    args = ["simulate", "--q0", *map(str, FRESH_CASE["q0_deg"])]
+    args += ["--qd0", *map(str, FRESH_CASE["qdot0_degps"]), "--a0", str(FRESH_CASE["a0_all"])]
+    for name, value in FRESH_CASE["excitations"].items():
+        args += ["--excitation", f"{name}={value}"]
+    assert main([*args, "--duration", str(FRESH_CASE["t_end"]), "--out", str(out)]) == 0
+    capsys.readouterr()
+    sim = _read_case_file(out)
+    ref = opensim_forward(FRESH_CASE)
+    np.testing.assert_allclose(sim["time_s"], ref["time_s"], rtol=0, atol=1e-12)
+    measured = (0.974, 0.273)  # as test_compliant_arm_matches_a_fresh_opensim_case, default
+    for col, m in zip(JOINT_COLUMNS, measured, strict=True):
+        assert np.sqrt(np.mean((sim[col] - ref[col]) ** 2)) <= RMS_FACTOR * m, col
