@@ -408,3 +408,88 @@ def test_draws_by_error_share_the_batch(task64, arm64, errors, want):
     assert counts.tolist() == want and int(counts.sum()) == 4 * 8
     out = learner.step(0.0)
     assert out["episodes"] == 4 * 8 + 4
+
+
+# ---------------------------------------------------------------------- the default step
+def _targets_at_error(task, prep, reacher, error_mm: float) -> torch.Tensor:
+    """Two targets that the noise-free reaches miss by ``error_mm`` (fixed-point iteration: the
+    target is also the network's input)."""
+    t = task.targets(dtype=F64)[[0, 4]]
+    offset = torch.tensor([[1.0, 0.0], [0.0, 1.0]], dtype=F64) * error_mm * 1e-3
+    with torch.no_grad():
+        for _ in range(12):
+            t = reacher.final_hand(prep.final_state(task.input(t), steps=P))[0] + offset
+    return t
+
+
+@pytest.mark.parametrize("error_mm, factor", [(1.5, 0.5), (12.0, 1.0), (0.01, 0.01)])
+def test_default_step_is_scaled_by_the_error_and_slower_for_J_p(task64, arm64, error_mm, factor):
+    """NodePerturbationConfig.default()'s step: Adam at 1e-2 (B_p, b_p) and 1e-3 (J_p) times
+    clip(mean noise-free error / 3 mm, 0.01, 1). Adam's first step is -lr g / (|g| + eps)."""
+    cfg = NodePerturbationConfig.default()
+    assert cfg.step.lr == 1e-2 and cfg.step.J_p_lr_factor == 0.1
+    assert cfg.step.error_reference_mm == 3.0 and cfg.step.min_factor == 0.01
+    deltas, estimates = [], []
+    for use_estimate in (False, True):
+        prep, reacher = _small(task64, arm64, 9)
+        targets = _targets_at_error(task64, prep, reacher, error_mm)
+        learner = NodePerturbation(
+            cfg, prep, reacher, targets, torch.Generator().manual_seed(3), preparation_steps=P
+        )
+        before = [p.detach().clone() for p in learner.params]
+        if use_estimate:  # the same batch (same generator state), weights left alone
+            e, info = learner.estimate(0.0)
+            estimates = [e.J_p, e.B_p, e.b_p]
+        else:
+            info = learner.step(0.0)
+            deltas = [p.detach() - b for p, b in zip(learner.params, before, strict=True)]
+        err = float(info["noise_free_error_mm"].mean())
+    assert err == pytest.approx(error_mm, rel=0.02)
+    lr = 1e-2 * min(max(err / 3.0, 0.01), 1.0)
+    assert lr == pytest.approx(1e-2 * factor, rel=0.02)
+    eps = cfg.step.eps
+    for delta, g, scale in zip(deltas, estimates, (0.1, 1.0, 1.0), strict=True):
+        expected = -lr * scale * g / (g.abs() + eps)
+        torch.testing.assert_close(delta, expected, rtol=1e-6, atol=1e-12)
+        assert (delta.abs() > 0.9 * lr * scale).float().mean() > 0.5  # most move by ~the step
+
+
+def test_paper_rule_is_one_plain_update_per_episode(task64, arm64):
+    """NodePerturbationConfig.paper(): targets in turn, R0 from eq. (14) before the episode, and
+    dW = eta (R - R0) e (eqs. 13, 15-17), recomputed here from the same noise draws."""
+    eta, sigma = 0.5, 0.05
+    cfg = NodePerturbationConfig.paper(eta=eta, sigma=sigma)
+    assert cfg.sequential and isinstance(cfg.baseline, RunningBaseline)
+    assert cfg.baseline.alpha_trace == 0.33 and cfg.step == PlainStep(eta=eta)
+    prep, reacher = _small(task64, arm64, 10)
+    targets = task64.targets(dtype=F64)[[2, 6]]
+    learner = NodePerturbation(
+        cfg, prep, reacher, targets, torch.Generator().manual_seed(4), preparation_steps=P
+    )
+    assert learner.episodes_per_update == 1
+    draws = torch.Generator().manual_seed(4)  # the learner's draws, replayed
+
+    def episode(k):
+        noise = torch.randn((P, 1, N), generator=draws, dtype=F64) * sigma
+        u = task64.input(targets[k : k + 1])
+        with torch.no_grad():
+            x_p = prep(u, noise)
+            p, v = reacher.final_hand(x_p[-1])
+            return -task64.loss(p, v, targets[k : k + 1]), noise, x_p, u
+
+    rewards = []
+    for k in (0, 1):  # first episode of each target: R0 is set, no update
+        before = [p.detach().clone() for p in learner.params]
+        out = learner.step(0.0)
+        R, *_ = episode(k)
+        rewards.append(R)
+        assert out["episodes"] == 1 and -out["loss"] == pytest.approx(float(R), rel=1e-12)
+        assert all(torch.equal(p, b) for p, b in zip(learner.params, before, strict=True))
+    before = [p.detach().clone() for p in learner.params]
+    R, noise, x_p, u = episode(0)
+    learner.step(0.0)  # target 0 again
+    e = eligibility(noise, x_p, u, R - rewards[0])
+    for p, b, name in zip(learner.params, before, ("J_p", "B_p", "b_p"), strict=True):
+        torch.testing.assert_close(p.detach() - b, eta * getattr(e, name), rtol=1e-9, atol=1e-15)
+    assert float(learner.R0[0]) == pytest.approx(float(0.33 * rewards[0] + 0.67 * R), rel=1e-12)
+    assert float(learner.R0[1]) == float(rewards[1])
