@@ -255,8 +255,10 @@ def geometry_figures(out: Path) -> dict:
     fig.suptitle("Moment arms: fit (lines) vs OpenSim grid (markers)")
     _save(fig, out, "geometry_moment_arms.png")
 
-    # TRIlong: smooth steps for the length jumps vs a single polynomial
+    # TRIlong: the default (the jumps in the length, not in the moment arm), the jumps in the
+    # moment arm too (r = -dL/dq of the whole fit), and a single polynomial
     plain = MuscleGeometry(fit=GeometryFit(model_path_jumps=False)).to(F64)
+    in_arm = MuscleGeometry(fit=GeometryFit(jump_in_moment_arm=True)).to(F64)
     e_plain = plain.fit_report()["TRIlong"]
     report["TRIlong_no_path_jumps"] = {
         "length_max_abs_mm": e_plain.length_max_abs_m * 1e3,
@@ -268,13 +270,14 @@ def geometry_figures(out: Path) -> dict:
     j = names.index("TRIlong")
     s = (d["muscle"] == "TRIlong") & (d["elbow_flexion_deg"] == 60.0)
     L0, _ = geom.length_and_moment_arms(_t(q))
-    for model, label, color in (
-        (geom, "smooth steps (default)", "C0"),
-        (plain, "model_path_jumps=False", "C3"),
+    for model, label, color, ls in (
+        (geom, "default: jumps in the length only", "C0", "-"),
+        (in_arm, "jump_in_moment_arm=True", "C1", "--"),
+        (plain, "model_path_jumps=False", "C3", "-"),
     ):
         L, R = model.length_and_moment_arms(_t(q))
-        axes[0].plot(x, (L[:, j] - L0[:, j]).numpy() * 1e3, color=color, label=label)
-        axes[1].plot(x, R[:, j, 0].numpy() * 1e3, color=color, label=label)
+        axes[0].plot(x, (L[:, j] - L0[:, j]).numpy() * 1e3, color=color, ls=ls, label=label)
+        axes[1].plot(x, R[:, j, 0].numpy() * 1e3, color=color, ls=ls, label=label)
     q_s = np.stack([d["shoulder_elv_deg"][s], d["elbow_flexion_deg"][s]], -1) * DEG
     Lg0, _ = geom.length_and_moment_arms(_t(q_s))
     axes[0].plot(
@@ -303,12 +306,16 @@ def geometry_figures(out: Path) -> dict:
         ax.legend(fontsize=8)
         for a, b in ((50, 60), (90, 100)):
             ax.axvspan(a, b, color="0.85", zorder=0)
-    _, R = geom.length_and_moment_arms(_t(q))
-    r = R[:, j, 0].numpy() * 1e3
-    for lo, hi in ((50, 60), (90, 100)):
-        inside = (x >= lo) & (x <= hi)
-        k = int(np.argmin(np.where(inside, r, np.inf)))
-        report[f"TRIlong_spike_{lo}_{hi}"] = {"min_moment_arm_mm": float(r[k]), "at_deg": x[k]}
+    for model, key in ((geom, "TRIlong_default"), (in_arm, "TRIlong_jump_in_moment_arm")):
+        _, R = model.length_and_moment_arms(_t(q))
+        r = R[:, j, 0].numpy() * 1e3
+        for lo, hi in ((50, 60), (90, 100)):
+            inside = (x >= lo) & (x <= hi)
+            k = int(np.argmin(np.where(inside, r, np.inf)))
+            report[f"{key}_min_moment_arm_{lo}_{hi}"] = {
+                "min_moment_arm_mm": float(r[k]),
+                "at_deg": x[k],
+            }
     _save(fig, out, "trilong_path_jumps.png")
     return report
 
