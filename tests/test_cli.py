@@ -8,7 +8,6 @@ network use the shipped run (``neuromotor.pretrained.run_dir()``). `simulate` ha
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import hashlib
 import json
@@ -44,24 +43,6 @@ def _tree(path):
         for p in sorted(path.rglob("*"))
         if p.is_file()
     }
-
-
-@pytest.fixture
-def fast_training(monkeypatch):
-    """``TrainingConfig.make`` without the plant compilation and the floor (tiny CLI runs).
-
-    The CLI has no option for either (compiling takes ~30 s, the floor several more); the rest
-    of the configuration is the CLI's own.
-    """
-    from neuromotor.training import TrainingConfig
-
-    make = TrainingConfig.make.__func__
-
-    def fast(cls, *args, **changes):
-        config = make(cls, *args, **changes)
-        return dataclasses.replace(config, compile_plant=False, floor_iterations=0)
-
-    monkeypatch.setattr(TrainingConfig, "make", classmethod(fast))
 
 
 # ---------------------------------------------------------------------------- train
@@ -111,9 +92,11 @@ def test_train_resume_of_the_slim_shipped_run_changes_nothing(tmp_path, capsys):
     assert _tree(run) == before
 
 
-def test_train_tiny_run(tmp_path, capsys, fast_training):
+def test_train_tiny_run(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["train", "--method", "bptt", "--episodes", "8", "--seed", "1", "--out", out]
+    # no plant compilation (~30 s) and no floor: a tiny run
+    args += ["--set", "compile_plant=false", "--set", "floor_iterations=0"]
     rc, captured = _call([*args, "--no-progress"], capsys)
     assert rc == 0, captured.err
     assert "method=bptt network=two-rnn seed=1 episodes=8 threads=1" in captured.out
