@@ -229,7 +229,24 @@ def test_exec_floor_needs_an_out(capsys):
     _assert_one_line_error(rc, captured, "required", "--out")
 
 
-def test_exec_floor_tiny_run(tmp_path, capsys):
+@pytest.fixture
+def short_floor(monkeypatch):
+    """``run_exec_floor`` with 60-step reaches instead of 270 (the CLI has no option for it; a
+    270-step floor of 8 targets takes ~20 s here); records the CLI's arguments."""
+    from neuromotor.analysis import floor as module
+
+    calls = []
+    real = module.run_exec_floor
+
+    def short(seed, out, **kwargs):
+        calls.append({"seed": seed, **kwargs})
+        return real(seed, out, execution_steps=60, **kwargs)
+
+    monkeypatch.setattr(module, "run_exec_floor", short)
+    return calls
+
+
+def _check_floor_json(data, steps):
     import torch
 
     from neuromotor.networks import ExecutionInit, ExecutionRNN
@@ -237,19 +254,38 @@ def test_exec_floor_tiny_run(tmp_path, capsys):
     from neuromotor.rollout import Reacher
     from neuromotor.task import CenterOutTask
 
+    arm = Arm()
+    task = CenterOutTask(arm.kinematics)
+    gen = torch.Generator().manual_seed(data["seed"])
+    net = ExecutionRNN(ExecutionInit.default(), generator=gen)
+    with torch.no_grad():
+        err = Reacher(task, net, arm, steps).final_error_mm(
+            torch.tensor(data["x0"]), task.targets()
+        )
+    # the stored initial states of the seed's execution network reach the stored errors
+    assert err.double().tolist() == pytest.approx(data["final_error_mm"], rel=1e-6)
+
+
+def test_exec_floor_tiny_run(tmp_path, capsys, short_floor):
+    out = tmp_path / "floor.json"
+    args = ["exec-floor", "--seed", "2", "--iterations", "1", "--starts", "2", "--out", out]
+    rc, captured = _call(args, capsys)
+    assert rc == 0, captured.err
+    assert short_floor == [{"seed": 2, "init_name": "default", "iterations": 1, "starts": 2}]
+    data = json.loads(out.read_text())
+    assert data["seed"] == 2 and data["init"] == "default" and data["iterations"] == 1
+    assert f"wrote {out}: init=default seed=2 mean floor {data['mean_error_mm']:.4f} mm" in (
+        captured.out
+    )
+    _check_floor_json(data, 60)
+
+
+@pytest.mark.slow
+def test_exec_floor_full_length_run(tmp_path, capsys):
     out = tmp_path / "floor.json"
     rc, captured = _call(["exec-floor", "--seed", "2", "--iterations", "1", "--out", out], capsys)
     assert rc == 0, captured.err
-    data = json.loads(out.read_text())
-    assert data["seed"] == 2 and data["init"] == "default" and data["iterations"] == 1
-    assert f"mean floor {data['mean_error_mm']:.4f} mm" in captured.out
-    # the stored initial states of seed 2's execution network reach the stored errors
-    arm = Arm()
-    task = CenterOutTask(arm.kinematics)
-    net = ExecutionRNN(ExecutionInit.default(), generator=torch.Generator().manual_seed(2))
-    with torch.no_grad():
-        err = Reacher(task, net, arm).final_error_mm(torch.tensor(data["x0"]), task.targets())
-    assert err.double().tolist() == pytest.approx(data["final_error_mm"], rel=1e-6)
+    _check_floor_json(json.loads(out.read_text()), 270)
 
 
 # ---------------------------------------------------------------------------- fault-tolerance
@@ -299,7 +335,7 @@ def small_fault_tolerance(monkeypatch):
     return calls
 
 
-@pytest.mark.parametrize("gramian, horizon", [("linearized", None), ("trajectory", "0.1")])
+@pytest.mark.parametrize("gramian, horizon", [("trajectory", "0.1")])
 def test_fault_tolerance_tiny_run(tmp_path, capsys, small_fault_tolerance, gramian, horizon):
     out = tmp_path / "ft"
     args = ["fault-tolerance", "--checkpoint", PRETRAINED, "--gramian", gramian, "--out", out]

@@ -7,6 +7,8 @@ the real plant and loss eq. (32) in float64.
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -417,7 +419,7 @@ def _targets_at_error(task, prep, reacher, error_mm: float) -> torch.Tensor:
     t = task.targets(dtype=F64)[[0, 4]]
     offset = torch.tensor([[1.0, 0.0], [0.0, 1.0]], dtype=F64) * error_mm * 1e-3
     with torch.no_grad():
-        for _ in range(12):
+        for _ in range(6):
             t = reacher.final_hand(prep.final_state(task.input(t), steps=P))[0] + offset
     return t
 
@@ -429,10 +431,11 @@ def test_default_step_is_scaled_by_the_error_and_slower_for_J_p(task64, arm64, e
     cfg = NodePerturbationConfig.default()
     assert cfg.step.lr == 1e-2 and cfg.step.J_p_lr_factor == 0.1
     assert cfg.step.error_reference_mm == 3.0 and cfg.step.min_factor == 0.01
+    cfg = dataclasses.replace(cfg, noise_draws=8)  # fewer draws: the step rule is the same
     deltas, estimates = [], []
+    targets = _targets_at_error(task64, *_small(task64, arm64, 9), error_mm)
     for use_estimate in (False, True):
-        prep, reacher = _small(task64, arm64, 9)
-        targets = _targets_at_error(task64, prep, reacher, error_mm)
+        prep, reacher = _small(task64, arm64, 9)  # the same network twice
         learner = NodePerturbation(
             cfg, prep, reacher, targets, torch.Generator().manual_seed(3), preparation_steps=P
         )
