@@ -319,7 +319,8 @@ def load_checkpoint(out_dir: str | Path) -> tuple[TrainingConfig, dict]:
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
-        raise ValueError(f"checkpoint {str(path)!r} is corrupt or unreadable: {exc}") from exc
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]  # one line for the CLI
+        raise ValueError(f"checkpoint {str(path)!r} is corrupt or unreadable: {first}") from exc
     if not isinstance(ckpt, dict) or ckpt.get("format") != _FORMAT:
         raise ValueError(f"{str(path)!r} is not a neuromotor training checkpoint ({_FORMAT})")
     for key in ("config", "network", "learner", "loop"):

@@ -155,15 +155,7 @@ def test_evaluate_unreachable_target(tmp_path, capsys):
     "make, needle",
     [
         (lambda path: path, "no checkpoint at"),
-        pytest.param(
-            lambda path: _corrupt_run(path),
-            "is corrupt or unreadable",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="training.load_checkpoint puts torch.load's multi-line message into its "
-                "ValueError, so the CLI prints 6 lines instead of one",
-            ),
-        ),
+        (lambda path: _corrupt_run(path), "is corrupt or unreadable"),
     ],
     ids=["missing", "corrupt"],
 )
