@@ -46,6 +46,7 @@ import torch
 from torch import nn
 
 __all__ = [
+    "rate",
     "PREPARATION_STEPS",
     "EXECUTION_STEPS",
     "PreparationInit",
@@ -268,6 +269,26 @@ def _preparation_weights(init: PreparationInit, n: int, m: int, gen: torch.Gener
 
 
 # ---------------------------------------------------------------------- dynamics
+_RATE_BY_SIGMOID_MIN = 8192
+"""Elements from which ``rate`` computes tanh through the sigmoid (docs/performance.md)."""
+
+
+def rate(x: torch.Tensor, out: torch.Tensor | None = None) -> torch.Tensor:
+    """The firing rate ``r = tanh(x)`` of eqs. (8) and (10).
+
+    On a large batch (at least 8192 elements: 41 samples of 200 neurons) computed as
+    ``2 sigmoid(2x) - 1``, the same function to within 2e-7 in float32 (4e-16 in float64) and
+    about twice as fast on a CPU, where ``torch.tanh`` costs 3.7 times ``torch.sigmoid``
+    (docs/performance.md): the recurrences evaluate it 371 times per episode and the
+    node-perturbation eligibility once more per preparation step. On a small batch, where
+    each operation costs its overhead, one ``torch.tanh``. Every rate of the networks goes
+    through here.
+    """
+    if x.numel() >= _RATE_BY_SIGMOID_MIN:
+        return torch.sub(torch.sigmoid(2.0 * x) * 2.0, 1.0, out=out)
+    return torch.tanh(x, out=out)
+
+
 def _check_tensor(x, name: str, want: tuple, ref: torch.Tensor) -> torch.Tensor:
     """Check that x is a tensor with shape ``want`` (None = any) and ref's dtype and device."""
     shape_txt = "(" + ", ".join("batch" if w is None else str(w) for w in want) + ")"
@@ -345,7 +366,15 @@ class _PreparationStage:
         """``x_p(t1)`` (batch, N), the execution network's initial state (no trajectory kept)."""
         return self._prepare(u, noise, steps, record=False)
 
-    def _prepare(self, u, noise, steps, record):
+    def trajectory_and_rates(
+        self, u: torch.Tensor, noise: torch.Tensor | None = None, steps: int | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``forward``'s trajectory x_p (steps + 1, batch, N) and the rates ``r_{t-1} =
+        tanh(x_p[t-1])`` (steps, batch, N) the updates used (the node-perturbation eligibility
+        needs them; keeping them saves computing them again)."""
+        return self._prepare(u, noise, steps, record=True, rates=True)
+
+    def _prepare(self, u, noise, steps, record, rates=False):
         J, B, b = self.J_p, self.B_p, self.b_p
         u = _check_tensor(u, "u", (None, B.shape[1]), J)
         if noise is not None:
@@ -355,19 +384,40 @@ class _PreparationStage:
             steps = noise.shape[0]
         steps = _check_count("steps", PREPARATION_STEPS if steps is None else steps)
         a = self.alpha
-        drive_u = u @ B.T + b  # B_p u + b_p, constant over the preparation
-        x = torch.zeros(u.shape[0], self.n_neurons, dtype=J.dtype, device=J.device)
-        xs = [x]
+        # eq. (7) as x_t = (1 - a) x_{t-1} + (a J_p) r_{t-1} + c_t with c_t = a (B_p u + b_p)
+        # (+ a gamma_t inside the factor, or + gamma_t as eq. (12) is written)
+        c = a * torch.addmm(b, u, B.T)  # (batch, N)
+        g = a if self.noise_in_drive else 1.0
+        aJT = (a * J.T).contiguous()
+        shape = (u.shape[0], self.n_neurons)
+        # without autograd a recorded run writes straight into its output buffers
+        into = record and not (torch.is_grad_enabled() and (J.requires_grad or u.requires_grad))
+        if into:
+            xs = torch.empty((steps + 1, *shape), dtype=J.dtype, device=J.device)
+            xs[0].zero_()
+            x = xs[0]
+        else:
+            x = torch.zeros(shape, dtype=J.dtype, device=J.device)
+            xs = [x]
+        rs = torch.empty((steps, *shape), dtype=J.dtype, device=J.device) if rates and into else []
         for t in range(steps):
-            drive = torch.addmm(drive_u, torch.tanh(x), J.T)  # J_p r_{t-1} + B_p u + b_p, eq. (8)
-            if noise is not None and self.noise_in_drive:
-                drive = drive + noise[t]  # gamma_t inside the dt/tau factor (default)
-            x = (1.0 - a) * x + a * drive  # eq. (7)
-            if noise is not None and not self.noise_in_drive:
-                x = x + noise[t]  # eq. (12) as written
-            if record:
-                xs.append(x)
-        return torch.stack(xs) if record else x
+            c_t = c if noise is None else torch.add(c, noise[t], alpha=g)
+            r = rate(x, out=rs[t]) if rates and into else rate(x)
+            if rates and not into:
+                rs.append(r)
+            x_new = torch.add(c_t, x, alpha=1.0 - a)
+            if into:
+                x = torch.addmm(x_new, r, aJT, out=xs[t + 1])  # eqs. (7)-(8)
+            else:
+                x = torch.addmm(x_new, r, aJT)
+                if record:
+                    xs.append(x)
+        if not record:
+            return x
+        x_p = xs if into else torch.stack(xs)
+        if rates:
+            return x_p, rs if into else torch.stack(rs)
+        return x_p
 
 
 class _ExecutionStage:
@@ -384,7 +434,7 @@ class _ExecutionStage:
         """Excitations ``clip(V_e tanh(x_e), 0, 1)`` (batch, d) at potentials x_e (batch, N)."""
         J, _, V = self._execution_weights()
         x_e = _check_tensor(x_e, "x_e", (None, self.n_neurons), J)
-        return torch.clamp(torch.tanh(x_e) @ V.T, 0.0, 1.0)  # eqs. (10)-(11)
+        return torch.clamp(rate(x_e) @ V.T.contiguous(), 0.0, 1.0)  # eqs. (10)-(11), as execute
 
     def execute(
         self, x0: torch.Tensor, steps: int = EXECUTION_STEPS
@@ -410,11 +460,13 @@ class _ExecutionStage:
         x = _check_tensor(x0, "x0", (None, self.n_neurons), J)
         steps = _check_count("steps", steps)
         a = self.alpha
+        # eq. (9) as (1 - a) x + (a J_e) r + a b_e
+        ab, aJT, VT = a * b, (a * J.T).contiguous(), V.T.contiguous()
         xs, zs = [x], []
         for _ in range(steps):
-            r = torch.tanh(x)  # eq. (10)
-            zs.append(torch.clamp(r @ V.T, 0.0, 1.0))  # eq. (11), clipped: z_k from x_e[k]
-            x = (1.0 - a) * x + a * torch.addmm(b, r, J.T)  # eq. (9)
+            r = rate(x)  # eq. (10)
+            zs.append(torch.clamp(r @ VT, 0.0, 1.0))  # eq. (11), clipped: z_k from x_e[k]
+            x = torch.addmm(torch.add(ab, x, alpha=1.0 - a), r, aJT)  # eq. (9)
             if record:
                 xs.append(x)
         return (torch.stack(xs) if record else None), torch.stack(zs)
