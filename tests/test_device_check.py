@@ -43,6 +43,7 @@ def test_device_check_runs_on_the_cpu(tmp_path):
     assert parts["search"]["targets"] == 3 and parts["search"]["cpu"]["mean_error_mm"] > 0
 
 
+@pytest.mark.slow
 def test_device_check_refuses_a_missing_device(tmp_path):
     env = {**os.environ, "PYTHON": sys.executable, "PYTHONPATH": str(ROOT)}
     proc = subprocess.run(
