@@ -4,6 +4,7 @@ repo_name: neuromotor
 strict: true
 theme:
   name: material
+  font: false  # system fonts: the site loads nothing from outside itself
   features:
     - navigation.sections
     - content.code.copy
@@ -19,8 +20,11 @@ markdown_extensions:
       generic: true
   - pymdownx.superfences
   - pymdownx.details
-extra_javascript:
-  - https://unpkg.com/mathjax@3/es5/tex-mml-chtml.js
+extra_javascript:  # MathJax ships with the site (scripts/mkdocs_hooks.py copies it at build time)
+  - javascripts/mathjax.js
+  - assets/mathjax/tex-chtml.js
+hooks:
+  - scripts/mkdocs_hooks.py
 plugins:
   - search
   - mkdocs-jupyter:
