@@ -43,6 +43,7 @@ plugins:
 nav:
   - Home: index.md
   - Installation: installation.md
+  - How do I ...: howto.md
   - Concepts: concepts.md
   - Architecture: architecture.md
   - The plant: plant.md

@@ -35,7 +35,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "docs" / "data" / "reproduction.json"
 OTHERS = ROOT / "docs" / "data" / "other_runs.json"
-PAGES = {"README.md": "readme", "docs/index.md": "docs", "docs/howto.md": "docs"}
+PAGES = {
+    "README.md": "readme",
+    "docs/index.md": "docs",
+    "docs/howto.md": "docs",
+    "docs/experiments/fault_tolerance.md": "docs",
+}
 _BLOCK = re.compile(r"(<!-- generated:([\w-]+) -->)(.*?)(<!-- /generated:\2 -->)", re.S)
 
 FIG8_MM, LONG_MM, FIG4_MM, RHO_MARK = 0.75, 1.0, 1.60, -0.8
@@ -204,9 +209,10 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
             "below 1 mm.",
         )
         per_basis = {}
+        own = G.get("basis_mean_error_mm_by_training_seed")  # a run that searched every seed
         for basis, _ in BASES:
             d = {seeds[0]: G["basis_mean_error_mm"][basis]}
-            for o in extra:
+            for o in [{"basis_mean_error_mm_by_training_seed": own}] if own else extra:
                 for s, v in o.get("basis_mean_error_mm_by_training_seed", {}).items():
                     if basis in v:
                         d[int(s)] = v[basis]
@@ -238,9 +244,11 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
             continue
         rho = list(F[g]["spearman_rho"].values())
         n_seeds = 1
-        for o in extra:
-            for _, d in o.get("spearman_rho_by_training_seed", {}).items():
-                if g in d:
+        own = F[g].get("spearman_rho_by_training_seed")  # a run that analysed every seed
+        sources = [{"spearman_rho_by_training_seed": {k: {g: v} for k, v in own.items()}}]
+        for o in sources if own else extra:
+            for s, d in o.get("spearman_rho_by_training_seed", {}).items():
+                if g in d and int(s) != F[g]["training_seed"]:
                     rho += list(d[g].values())
                     n_seeds += 1
         ok = _every(rho, lambda x: x <= RHO_MARK) and F[g]["grows_with_norm"]
@@ -424,6 +432,42 @@ def machines_table(summary: dict, others: list[dict]) -> str:
     return "\n".join(out + [""] + notes)
 
 
+def fault_tolerance_table(summary: dict, others: list[dict]) -> str:
+    """Fig. 12 per training seed and Gramian: Spearman rho and mean deviation per noise norm."""
+    F = summary["results"]["fault_tolerance"]
+    label = {"linearized": "paper's (slope 0.8)", "trajectory": "along the reaches"}
+    rows = {}  # (seed, gramian) -> (rho dict, deviation dict)
+    for g in label:
+        if g in F:
+            rows[(F[g]["training_seed"], g)] = (F[g]["spearman_rho"], F[g].get("mean_deviation_mm"))
+    for o in others:
+        if o.get("kind") != "seeds":
+            continue
+        for s, d in o.get("spearman_rho_by_training_seed", {}).items():
+            dev = o.get("mean_deviation_mm_by_training_seed", {}).get(s, {})
+            for g in label:
+                if g in d:
+                    rows[(int(s), g)] = (d[g], dev.get(g))
+    norms = sorted({n for rho, _ in rows.values() for n in rho}, key=float)
+    head = " / ".join(f"{float(n):g}" for n in norms)
+    out = [
+        f"| training seed | Gramian | Spearman ρ at noise norm {head} | mean deviation over the "
+        "25 sets, mm |",
+        "|---|---|---|---|",
+    ]
+    for (seed, g), (rho, dev) in sorted(rows.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+        r = " / ".join(f"{rho[n]:.2f}" if n in rho else "-" for n in norms)
+        v = " / ".join(f"{dev[n]:.1f}" for n in norms) if dev else "-"
+        out.append(f"| {seed} | {label[g]} | {r} | {v} |")
+    for o in others:
+        if o.get("kind") == "machine" and "trajectory" in o.get("spearman_rho", {}):
+            rho = o["spearman_rho"]["trajectory"]
+            r = " / ".join(f"{rho[n]:.2f}" if n in rho else "-" for n in norms)
+            out.append(f"| {o.get('spearman_training_seed', 0)}, {o['label']} | "
+                       f"{label['trajectory']} | {r} | - |")  # fmt: skip
+    return "\n".join(out)
+
+
 def values(summary: dict, others: list[dict]) -> dict[str, str]:
     """Inline numbers of the pages (``<!-- generated:NAME -->``), by name."""
     R = summary["results"]
@@ -454,6 +498,8 @@ def render_pages(summary: dict, others: list[dict]) -> dict[str, str]:
                 body = "\n" + verdict_block(summary, others, flavor) + "\n"
             elif name == "machines":
                 body = "\n" + machines_table(summary, others) + "\n"
+            elif name == "fault-tolerance":
+                body = "\n" + fault_tolerance_table(summary, others) + "\n"
             elif name in vals:
                 body = vals[name]
             else:
