@@ -245,8 +245,12 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
         rho = list(F[g]["spearman_rho"].values())
         n_seeds = 1
         own = F[g].get("spearman_rho_by_training_seed")  # a run that analysed every seed
-        sources = [{"spearman_rho_by_training_seed": {k: {g: v} for k, v in own.items()}}]
-        for o in sources if own else extra:
+        sources = (
+            [{"spearman_rho_by_training_seed": {k: {g: v} for k, v in own.items()}}]
+            if own
+            else extra
+        )
+        for o in sources:
             for s, d in o.get("spearman_rho_by_training_seed", {}).items():
                 if g in d and int(s) != F[g]["training_seed"]:
                     rho += list(d[g].values())
