@@ -166,11 +166,11 @@ def floor_figure() -> Path:
     d = json.loads(FLOOR_JSON.read_text())
     names = list(TARGET_NAMES)
     x = np.arange(len(names))
-    fig, ax = plt.subplots(figsize=(7.2, 3.8))
+    fig, ax = plt.subplots(figsize=(7.2, 4.2))
     for k, (init, label, color) in enumerate(
         (
-            ("table2", "Table II as written (`ExecutionInit.table2()`)", "C3"),
-            ("default", "the default (`ExecutionInit.default()`)", "C0"),
+            ("table2", "Table II as written, ExecutionInit.table2()", "C3"),
+            ("default", "the default, ExecutionInit.default()", "C0"),
         )
     ):
         e = np.asarray(d[init]["final_error_mm"])
@@ -189,7 +189,8 @@ def floor_figure() -> Path:
         ylabel="best final hand error (mm)",
         title="Floor of the execution network per target (seed 0): best x_e(0) per target",
     )
-    ax.legend(fontsize=8, loc="lower left")
+    ax.set_ylim(1e-4, 500)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     return _save(fig, "floor_table2_vs_default.png")
 
 

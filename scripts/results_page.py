@@ -82,8 +82,18 @@ def load_data(path: Path = DATA) -> dict:
     return json.loads(path.read_text())
 
 
-def load_others(path: Path = OTHERS) -> list[dict]:
-    return json.loads(path.read_text())["runs"] if path.exists() else []
+def load_others(path: Path = OTHERS, summary: dict | None = None) -> list[dict]:
+    """The runs of ``other_runs.json`` that apply to ``summary``'s settings (all if None)."""
+    runs = json.loads(path.read_text())["runs"] if path.exists() else []
+    if summary is None:
+        return runs
+    s = summary["settings"]
+    key = {
+        "seeds": list(s["seeds"]),
+        "episodes": s["learning"]["episodes"],
+        "quick": bool(summary.get("quick")),
+    }
+    return [r for r in runs if r.get("applies_to", key) == key]
 
 
 # ---------------------------------------------------------------------------- formatting
@@ -104,6 +114,11 @@ def _span(values) -> str:
 def _rho_span(values) -> str:
     lo, hi = min(values), max(values)
     return f"{hi:.2f}" if f"{lo:.2f}" == f"{hi:.2f}" else f"{hi:.2f} to {lo:.2f}"
+
+
+def _norms(d: dict) -> dict[float, float]:
+    """A dict keyed by noise norm ("1", "1.0" or 1.0) keyed by float."""
+    return {float(k): v for k, v in d.items()}
 
 
 def _minutes(seconds: float) -> str:
@@ -338,7 +353,8 @@ def verdict_block(summary: dict, others: list[dict], flavor: str) -> str:
     seeds = summary["settings"]["seeds"]
     machines = [o["label"] for o in others if o.get("kind") == "machine"]
     head = (
-        f"From the full reproduction ([results]({L['res']}): seeds "
+        f"From the {'quick' if summary.get('quick') else 'full'} reproduction "
+        f"([results]({L['res']}): seeds "
         f"{', '.join(map(str, seeds))}, {_minutes(summary['wall_time_s'])} min on a 2-core CPU)"
         + (f" and {' and '.join(machines)}" if machines else "")
         + ". A claim counts as reproduced when every seed meets the paper's mark on every "
@@ -398,7 +414,7 @@ def machines_table(summary: dict, others: list[dict]) -> str:
         )
     if G:
         row(
-            f"{G['iterations']} iterations, 40 new targets",
+            f"{G['iterations']} iterations, {G['n_targets']} new targets",
             mean_pm(G["short_mean_error_mm"], G["short_std_error_mm"]),
             "short_mean_error_mm",
             lambda o: mean_pm(o["short_mean_error_mm"], o["short_std_error_mm"]),
@@ -416,12 +432,17 @@ def machines_table(summary: dict, others: list[dict]) -> str:
             lambda o: f"{_mm(o['basis_mean_error_mm']['B,D,F,H'])} mm",
         )
     if F and "trajectory" in F:
-        norm = max(F["trajectory"]["spearman_rho"], key=float)
+        here = _norms(F["trajectory"]["spearman_rho"])
+        norm = max(here)
         row(
-            f"Fig. 12, reaches' Gramian, rho at norm {float(norm):g}",
-            f"{F['trajectory']['spearman_rho'][norm]:.2f}",
+            f"Fig. 12, reaches' Gramian, rho at norm {norm:g}",
+            f"{here[norm]:.2f}",
             "spearman_rho",
-            lambda o: f"{o['spearman_rho']['trajectory'][norm]:.2f}",
+            lambda o: (
+                f"{_norms(o['spearman_rho']['trajectory'])[norm]:.2f}"
+                if norm in _norms(o["spearman_rho"].get("trajectory", {}))
+                else "-"
+            ),
         )
     row(
         "total time",
@@ -443,7 +464,8 @@ def fault_tolerance_table(summary: dict, others: list[dict]) -> str:
     rows = {}  # (seed, gramian) -> (rho dict, deviation dict)
     for g in label:
         if g in F:
-            rows[(F[g]["training_seed"], g)] = (F[g]["spearman_rho"], F[g].get("mean_deviation_mm"))
+            dev = F[g].get("mean_deviation_mm")
+            rows[(F[g]["training_seed"], g)] = (_norms(F[g]["spearman_rho"]), dev and _norms(dev))
     for o in others:
         if o.get("kind") != "seeds":
             continue
@@ -451,9 +473,9 @@ def fault_tolerance_table(summary: dict, others: list[dict]) -> str:
             dev = o.get("mean_deviation_mm_by_training_seed", {}).get(s, {})
             for g in label:
                 if g in d:
-                    rows[(int(s), g)] = (d[g], dev.get(g))
-    norms = sorted({n for rho, _ in rows.values() for n in rho}, key=float)
-    head = " / ".join(f"{float(n):g}" for n in norms)
+                    rows[(int(s), g)] = (_norms(d[g]), dev.get(g) and _norms(dev[g]))
+    norms = sorted({n for rho, _ in rows.values() for n in rho})
+    head = " / ".join(f"{n:g}" for n in norms)
     out = [
         f"| training seed | Gramian | Spearman ρ at noise norm {head} | mean deviation over the "
         "25 sets, mm |",
@@ -461,11 +483,11 @@ def fault_tolerance_table(summary: dict, others: list[dict]) -> str:
     ]
     for (seed, g), (rho, dev) in sorted(rows.items(), key=lambda kv: (kv[0][0], kv[0][1])):
         r = " / ".join(f"{rho[n]:.2f}" if n in rho else "-" for n in norms)
-        v = " / ".join(f"{dev[n]:.1f}" for n in norms) if dev else "-"
+        v = " / ".join(f"{dev[n]:.1f}" if n in dev else "-" for n in norms) if dev else "-"
         out.append(f"| {seed} | {label[g]} | {r} | {v} |")
     for o in others:
         if o.get("kind") == "machine" and "trajectory" in o.get("spearman_rho", {}):
-            rho = o["spearman_rho"]["trajectory"]
+            rho = _norms(o["spearman_rho"]["trajectory"])
             r = " / ".join(f"{rho[n]:.2f}" if n in rho else "-" for n in norms)
             out.append(f"| {o.get('spearman_training_seed', 0)}, {o['label']} | "
                        f"{label['trajectory']} | {r} | - |")  # fmt: skip
@@ -530,8 +552,10 @@ def results_page(summary: dict, others: list[dict], run: Path) -> str:
     lines = [
         "# Results",
         "",
-        "The numbers and figures of one full `neuromotor reproduce` run (default settings: "
-        f"seeds {', '.join(map(str, s['seeds']))}, {s['learning']['episodes']} episodes per "
+        f"The numbers and figures of one {'quick' if summary.get('quick') else 'full'} "
+        f"`neuromotor reproduce` run ({'--quick' if summary.get('quick') else 'default'} "
+        f"settings: seeds {', '.join(map(str, s['seeds']))}, {s['learning']['episodes']} "
+        "episodes per "
         f"main run), on {summary['machine']}, torch {summary['torch']}, one thread per run, "
         f"{summary['workers']} runs in parallel; total wall time "
         f"{_minutes(summary['wall_time_s'])} min. The experiment pages discuss them.",
@@ -575,9 +599,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("run_dir", nargs="?", type=Path, help="a neuromotor reproduce directory")
     ap.add_argument("--check", action="store_true", help="only check that the pages are current")
     args = ap.parse_args(argv)
-    others = load_others()
     if args.run_dir is not None:
         summary = load_run(args.run_dir)
+        others = load_others(summary=summary)
         if summary.get("quick"):
             print("note: a --quick run; its numbers show that the pipeline runs, not the paper's")
         DATA.parent.mkdir(parents=True, exist_ok=True)
@@ -585,6 +609,7 @@ def main(argv: list[str] | None = None) -> int:
         (ROOT / "docs" / "results.md").write_text(results_page(summary, others, args.run_dir))
         print(f"wrote {DATA.relative_to(ROOT)}, docs/results.md, {len(summary['figures'])} figures")
     summary = load_data()
+    others = load_others(summary=summary)
     stale = []
     for rel, text in render_pages(summary, others).items():
         if (ROOT / rel).read_text() != text:

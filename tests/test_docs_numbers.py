@@ -36,7 +36,8 @@ rp = _load("results_page")
 
 
 def test_generated_blocks_are_current():
-    pages = rp.render_pages(rp.load_data(), rp.load_others())
+    data = rp.load_data()
+    pages = rp.render_pages(data, rp.load_others(summary=data))
     assert set(pages) == set(rp.PAGES)  # every page of PAGES has generated blocks
     stale = [rel for rel, text in pages.items() if (ROOT / rel).read_text() != text]
     assert not stale, f"run `python scripts/results_page.py` (stale: {stale})"
@@ -150,6 +151,10 @@ def test_data_files_hold_what_the_pages_need():
     assert set(R["generalization"]["basis_mean_error_mm"]) == {"all", "A,C,E,G", "B,D,F,H"}
     for o in rp.load_others():
         assert o["kind"] in ("machine", "seeds") and o["label"] and o["description"]
+    assert len(rp.load_others(summary=data)) == len(rp.load_others())  # all apply to the run
+    quick = copy.deepcopy(data)
+    quick["quick"], quick["settings"]["seeds"] = True, [0]
+    assert rp.load_others(summary=quick) == []  # a quick run is not set beside full ones
     # a copy with one seed over the mark flips the Fig. 4 verdict: the box is data-driven
     flipped = copy.deepcopy(data)
     flipped["results"]["learning"]["mean_error_mm_per_seed"][0] = 2.0
@@ -233,13 +238,13 @@ def test_no_internal_language_on_these_pages():
 
 
 def test_floor_figure_data():
-    """concepts.md's floor figure: Table II leaves most targets tens of mm away, the default
-    reaches all to hundredths of a millimetre."""
+    """concepts.md's floor figure: with Table II five of the eight targets stay more than 10 mm
+    away; the default reaches every target to within 0.01 mm."""
     path = ROOT / "docs" / "data" / "floor_seed0.json"
     d = json.loads(path.read_text())
     t2, df = d["table2"]["final_error_mm"], d["default"]["final_error_mm"]
     assert len(t2) == len(df) == 8
-    assert sum(e > 10 for e in t2) >= 5 and d["table2"]["mean_error_mm"] > 10
-    assert max(df) < 0.05
+    assert sum(e > 10 for e in t2) == 5 and d["table2"]["mean_error_mm"] > 10
+    assert max(df) < 0.01
     assert math.isclose(d["default"]["mean_error_mm"], sum(df) / 8, rel_tol=1e-6)
     assert (ROOT / "docs" / "figures" / "floor_table2_vs_default.png").stat().st_size > 10_000
