@@ -1,10 +1,11 @@
 """Every shell block of docs/howto.md runs, and what the page says of the results holds.
 
-The default test runs the blocks in-process: each ``neuromotor ...`` line through
+The tests run the blocks in-process: each ``neuromotor ...`` line through
 ``neuromotor.cli.main`` (its ``> FILE`` redirection captured), the few other shell forms the
 page uses (``VAR=$(python -c "...")``, ``cat > FILE <<'EOF'``, ``ls``, ``grep -A N``) by a small
-interpreter that refuses anything else, so that the page stays testable. The slow test runs the
-same blocks in bash with a ``neuromotor`` command on the PATH, as a reader would. The Python
+interpreter that refuses anything else, so that the page stays testable. The default test runs
+every line but the ones that do work (evaluate, generalize, train); the slow tests run them all,
+in-process and in bash with a ``neuromotor`` command on the PATH, as a reader would. The Python
 blocks of the page run in tests/test_docs_examples.py.
 """
 
@@ -50,8 +51,11 @@ def _expand(text: str, env: dict) -> str:
     return re.sub(r"\$(\w+)|\$\{(\w+)\}", lambda m: env[m[1] or m[2]], text)
 
 
-def run_block(block: str, cwd: Path, env: dict) -> None:
-    """Run one shell block of the page in-process (see the module docstring)."""
+def run_block(block: str, cwd: Path, env: dict, runs: bool = True) -> None:
+    """Run one shell block of the page in-process (see the module docstring).
+
+    ``runs=False`` skips the ``neuromotor`` lines that do work (all but ``--show-config``).
+    """
     from neuromotor.cli import main
 
     lines = iter(block.splitlines())
@@ -79,6 +83,8 @@ def run_block(block: str, cwd: Path, env: dict) -> None:
             assert m[2] in text, f"grep: {m[2]!r} not in {m[3]}"
         elif line.startswith("neuromotor "):
             args = shlex.split(_expand(line[len("neuromotor ") :], env))
+            if not runs and "--show-config" not in args:
+                continue
             target = None
             if ">" in args:
                 i = args.index(">")
@@ -93,14 +99,10 @@ def run_block(block: str, cwd: Path, env: dict) -> None:
             raise AssertionError(f"howto.md shell line the test cannot run: {raw!r}")
 
 
-def _check_results(d: Path) -> None:
-    """What the page says of the files its blocks write."""
+def _check_configs(d: Path) -> None:
+    """What the page says of the configurations its blocks print."""
     from neuromotor.units import DEG
 
-    ev = json.loads((d / "eval.json").read_text())
-    assert len(ev["final_error_mm"]) == 3 and (d / "eval.png").stat().st_size > 10_000
-    gen = json.loads((d / "gen" / "results.json").read_text())
-    assert len(gen["targets"]) == 3
     c = json.loads((d / "config.json").read_text())
     assert c["task"]["start_posture_rad"] == pytest.approx([48 * DEG, 88 * DEG])
     c2 = json.loads((d / "config2.json").read_text())
@@ -110,20 +112,42 @@ def _check_results(d: Path) -> None:
     assert mine["learner"]["noise_draws"] == 32 and mine["learner"]["step"]["lr"] == 0.005
     assert mine["episodes"] == 200_000
     assert json.loads((d / "mine_seed3.json").read_text())["seed"] == 3
+
+
+def _check_results(d: Path) -> None:
+    """What the page says of the files its blocks write."""
+    _check_configs(d)
+    ev = json.loads((d / "eval.json").read_text())
+    assert len(ev["final_error_mm"]) == 3 and (d / "eval.png").stat().st_size > 10_000
+    gen = json.loads((d / "gen" / "results.json").read_text())
+    assert len(gen["targets"]) == 3
     m = json.loads((d / "runs" / "try" / "metrics.json").read_text())
     assert m["episodes"] == 264  # "one update ... = 264 episodes"
     assert (d / "runs" / "try" / "fig4_learning.png").exists()
 
 
-def test_howto_shell_blocks_run(tmp_path, monkeypatch):
+def _run_page(d: Path, monkeypatch, runs: bool) -> None:
     blocks = shell_blocks(PAGE.read_text())
     assert len(blocks) == 4, "update this test when howto.md gains or loses a shell block"
-    monkeypatch.chdir(tmp_path)
+    monkeypatch.chdir(d)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     torch.set_num_threads(1)
     env: dict = {}
     for block in blocks:
-        run_block(block, tmp_path, env)
+        run_block(block, d, env, runs=runs)
+
+
+def test_howto_shell_blocks_configure(tmp_path, monkeypatch):
+    """Every line of the shell blocks but the runs (evaluate, generalize, train): seconds."""
+    _run_page(tmp_path, monkeypatch, runs=False)
+    _check_configs(tmp_path)
+    assert (tmp_path / "targets.csv").read_text().startswith("angle_deg,radius_m\n30,0.14\n")
+
+
+@pytest.mark.slow
+def test_howto_shell_blocks_run(tmp_path, monkeypatch):
+    """Every line, the runs included (about 30 s on one thread)."""
+    _run_page(tmp_path, monkeypatch, runs=True)
     _check_results(tmp_path)
 
 
