@@ -353,29 +353,63 @@ def _run_exec_floor(args) -> None:
 # ---------------------------------------------------------------------------- generalize
 def _add_generalize(sub) -> None:
     p = sub.add_parser(
-        "generalize", help="CMA-ES search in the latent space of learned initial states"
+        "generalize", help="reach new targets from the latent space of learned initial states"
     )
     p.add_argument("--checkpoint", required=True, metavar="DIR")
     p.add_argument("--targets-file", required=True, metavar="CSV")
-    p.add_argument("--iterations", type=_positive_int, default=10)
-    p.add_argument("--popsize", type=_positive_int, default=10)
-    p.add_argument("--latent-dim", type=_positive_int, default=2)
-    p.add_argument("--init", choices=["idw", "random", "mean"], default="idw")
     p.add_argument(
-        "--basis", default="all", help="learned targets spanning the space: all, A,C,E,G or B,D,F,H"
+        "--pipeline",
+        choices=["default", "paper", "paper-bounded"],
+        default="default",
+        help="named settings the other flags change: the defaults, or the paper's pipeline "
+        "(rho 2, eqs. 22-23 over the learned states, CMA-ES in the whole plane; "
+        "paper-bounded: inside the learned coordinates' box)",
+    )
+    p.add_argument("--method", choices=["cmaes", "gradient", "zero-shot"], default=None)
+    p.add_argument("--init", choices=["library", "idw", "mean", "random"], default=None)
+    p.add_argument(
+        "--library",
+        metavar="PATH",
+        help="initial-state library file: loaded if it exists (it must belong to this run and "
+        "latent space), else built; extended with the solved targets and saved",
+    )
+    p.add_argument(
+        "--sweep",
+        type=_count_arg,
+        default=None,
+        metavar="N",
+        help="points of the library's sweep of the search box (when a library is built)",
+    )
+    p.add_argument("--iterations", type=_positive_int, default=None)
+    p.add_argument("--popsize", type=_positive_int, default=None)
+    p.add_argument("--latent-dim", type=_positive_int, default=None)
+    p.add_argument(
+        "--basis", default=None, help="learned targets spanning the space: all, A,C,E,G or B,D,F,H"
     )
     p.add_argument("--sigma0", type=_float, default=None)
     p.add_argument(
         "--search-margin",
         type=_margin,
-        default=0.25,
+        default=argparse.SUPPRESS,
         metavar="M",
         help="search inside the learned coordinates' box widened by M of its range per axis "
-        "(default 0.25); 'none' for the whole plane",
+        "(default 0.25); 'none' for the whole space",
     )
-    p.add_argument("--seed", type=_seed, default=0)
+    p.add_argument("--seed", type=_seed, default=None)
+    _add_set(p, "prediction=idw, neighbours=4, jacobian=forward, grow=false")
     p.add_argument("--out", required=True, metavar="DIR")
+    _add_threads(p)
     p.set_defaults(func=_run_generalize)
+
+
+def _count_arg(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
 
 
 def _margin(text: str) -> float | None:
@@ -387,25 +421,37 @@ def _margin(text: str) -> float | None:
     return value
 
 
+def _generalize_settings(args):
+    """The ``SearchSettings`` a ``generalize`` command asks for (checked, nothing run)."""
+    from .config import override
+    from .generalization.experiment import PIPELINES
+
+    settings = PIPELINES[args.pipeline]()
+    changes = {
+        k: getattr(args, k)
+        for k in ("method", "init", "sweep", "iterations", "popsize", "latent_dim", "basis",
+                  "sigma0", "seed")
+        if getattr(args, k, None) is not None
+    }  # fmt: skip
+    if hasattr(args, "search_margin"):
+        changes["search_margin"] = args.search_margin
+    settings = override(settings, changes)
+    return override(settings, args.set)
+
+
 def _run_generalize(args) -> None:
     from .generalization.experiment import generalize
 
+    settings = _generalize_settings(args)
+    _set_threads(args.threads)
     result = generalize(
-        args.checkpoint,
-        args.targets_file,
-        args.out,
-        iterations=args.iterations,
-        popsize=args.popsize,
-        latent_dim=args.latent_dim,
-        init=args.init,
-        basis=args.basis,
-        seed=args.seed,
-        sigma0=args.sigma0,
-        search_margin=args.search_margin,
+        args.checkpoint, args.targets_file, args.out, settings, library=args.library
     )
+    lib = f", library {result['library_size_after']} entries" if result["library_file"] else ""
     print(
-        f"wrote {args.out}/results.json: mean error {result['mean_error_mm']:.3f} mm "
-        f"(seed {result['seed']}, {result['wall_time_s']:.1f} s)"
+        f"wrote {args.out}/results.json: {result['method']} from {result['init']}, "
+        f"mean error {result['mean_error_mm']:.3f} mm, {result['rollouts_per_target']:.0f} "
+        f"rollouts per target, {result['wall_time_s']:.1f} s (seed {result['seed']}{lib})"
     )
 
 

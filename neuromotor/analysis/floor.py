@@ -40,6 +40,7 @@ from pathlib import Path
 import torch
 
 from ..networks import EXECUTION_STEPS, ExecutionInit, ExecutionRNN, OneRNN
+from ..optim import LevenbergMarquardt, levenberg_marquardt
 from ..plant.arm import Arm
 from ..rollout import Reacher
 from ..task import CenterOutTask
@@ -83,32 +84,6 @@ def _check_nonnegative(name: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, int | float) or not (0.0 <= v < math.inf):
         raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
     return float(v)
-
-
-@dataclass(frozen=True)
-class LevenbergMarquardt:
-    """Damped Gauss-Newton on the four residuals of eq. (32) per target.
-
-    Attributes:
-        iterations: number of steps; each is one batched rollout and backward pass of
-            ``4 * starts * K`` episodes (K targets).
-        damping: initial ``mu``, relative to ``trace(J^T J) / 4``.
-        increase: factor on ``mu`` after a rejected step (> 1).
-        decrease: divisor of ``mu`` after an accepted step (> 1).
-    """
-
-    iterations: int = 30
-    damping: float = 1e-2
-    increase: float = 4.0
-    decrease: float = 3.0
-
-    def __post_init__(self) -> None:
-        _check_count("iterations", self.iterations)
-        if not (self.damping > 0 and math.isfinite(self.damping)):
-            raise ValueError(f"damping must be positive, got {self.damping!r}")
-        for name in ("increase", "decrease"):
-            if not (getattr(self, name) > 1 and math.isfinite(getattr(self, name))):
-                raise ValueError(f"{name} must be > 1, got {getattr(self, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -208,41 +183,23 @@ def _residuals(reacher: Reacher, x_e0: torch.Tensor, targets: torch.Tensor) -> t
 
 def _levenberg_marquardt(reacher, targets, x, opt, lam, progress, curve):
     """Returns the best states (B, N), their residuals (B, 4) mm and Jacobians (B, 4, N)."""
-    B, N = x.shape
-    eye4 = torch.eye(_N_RESIDUALS, dtype=x.dtype, device=x.device)
+    B = x.shape[0]
     targets4 = targets.repeat(_N_RESIDUALS, 1)
-    best_x = best_r = best_J = None
-    best_L = torch.full((B,), math.inf, dtype=x.dtype, device=x.device)
-    mu = torch.full((B,), opt.damping, dtype=x.dtype, device=x.device)
-    for it in range(opt.iterations):
+
+    def residuals(x):
         # four copies of every state: copy c carries the gradient of residual c
         xr = x.detach().repeat(_N_RESIDUALS, 1).requires_grad_(True)
         rho = _residuals(reacher, xr, targets4)
         picked = torch.stack([rho[c * B : (c + 1) * B, c] for c in range(_N_RESIDUALS)], -1)
         (grad,) = torch.autograd.grad(picked.sum(), xr)
-        with torch.no_grad():
-            Jac = torch.stack([grad[c * B : (c + 1) * B] for c in range(_N_RESIDUALS)], -2)
-            r = rho[:B]
-            L = (r**2).sum(-1) + lam * (x**2).sum(-1)  # penalized loss, mm^2
-            accept = L < best_L
-            if best_x is None:
-                best_x, best_r, best_J = x.clone(), r.clone(), Jac.clone()
-            best_x = torch.where(accept[:, None], x, best_x)
-            best_r = torch.where(accept[:, None], r, best_r)
-            best_J = torch.where(accept[:, None, None], Jac, best_J)
-            best_L = torch.where(accept, L, best_L)
-            if it > 0:
-                mu = torch.where(accept, mu / opt.decrease, mu * opt.increase)
-            # (J^T J + c I) dx = -g, c = lam + mu trace(J^T J) / 4, solved in the 4 x 4 dual form
-            g = (best_J.transpose(-1, -2) @ best_r.unsqueeze(-1)).squeeze(-1) + lam * best_x
-            c = lam + mu * (best_J**2).sum((-1, -2)) / _N_RESIDUALS
-            c = torch.clamp(c, min=torch.finfo(x.dtype).tiny)
-            JJt = best_J @ best_J.transpose(-1, -2)
-            sol = torch.linalg.solve(JJt + c[:, None, None] * eye4, best_J @ g.unsqueeze(-1))
-            dx = -(g - (best_J.transpose(-1, -2) @ sol).squeeze(-1)) / c[:, None]
-            x = best_x + dx
-        _record(curve, best_r, progress, it, reacher.task.gamma1)
-    return best_x, best_r, best_J
+        Jac = torch.stack([grad[c * B : (c + 1) * B] for c in range(_N_RESIDUALS)], -2)
+        return rho[:B].detach(), Jac
+
+    def record(it, best):
+        _record(curve, best.residuals, progress, it, reacher.task.gamma1)
+
+    res = levenberg_marquardt(residuals, x, opt, l2_penalty=lam, callback=record)
+    return res.x, res.residuals, res.jacobian
 
 
 def _adam(reacher, targets, x, opt, lam, progress, curve):

@@ -1,51 +1,182 @@
-"""The generalization experiment of Sec. IV-B: new targets reached by a search of the latent space.
+"""The generalization experiment of Sec. IV-B: new targets reached from the latent space.
 
-``generalize(checkpoint_dir, targets_file, out_dir, ...)`` loads a trained run
+``generalize(checkpoint_dir, targets_file, out_dir, settings)`` loads a trained run
 (``training.load_trained``), takes the noise-free learned initial states ``x_p(t1)`` of the
 basis targets (all eight, or A, C, E, G, or B, D, F, H), builds the rho-dimensional PCA latent
-space of them (eqs. 18-20, `LatentSpace`), initializes one CMA-ES mean per new target
-(inverse-distance weights over the two nearest and two farthest basis targets, eqs. 22-23, or at
-random, Fig. 10) and runs the lock-step search (`CMAESSearch`, eqs. 21-30).
+space of them (eqs. 18-20, `LatentSpace`), finds a first guess mu^0 per new target and refines it
+with one of three search methods, all targets batched:
 
-Loss of a candidate ``w`` of target j (eq. 32): decode ``s = V w + s_bar`` (eq. 24), run the
-execution network from ``x_e(0) = s`` and the arm (unrecorded, in the networks' dtype, float32
-by default) and score the final hand position and velocity with ``task.loss`` against target j.
-Every iteration evaluates the ``m * popsize`` candidates of all m targets as one batched
-rollout (one call of the loss per iteration).
+- first guess (``init``): ``"library"`` (an `InitialStateLibrary` of known reaches: the learned
+  coordinates and a one-off sweep of the search box, grown by every solved target), ``"idw"``
+  (the paper's eqs. 22-23 over the two nearest and two farthest learned targets), ``"mean"``
+  (the mean of the learned coordinates, Fig. 11) or ``"random"`` (uniform in their box, Fig. 10);
+- search (``method``): ``"cmaes"`` (eqs. 21-30, lambda candidates per target and iteration),
+  ``"gradient"`` (Levenberg-Marquardt on the residuals of eq. 32, `GradientSearch`) or
+  ``"zero-shot"`` (the first guess itself, no search).
+
+Every candidate is scored by ``Reacher.outcome`` on the decoded state (eq. 24), loss eq. (32);
+the reported error is the final position error of the loss-optimal candidate. Named settings:
+`SearchSettings.paper` (the paper's pipeline: inverse distance over the learned states,
+CMA-ES in the whole plane), `SearchSettings.paper_bounded` (the same inside the learned
+coordinates' box) and the defaults (`SearchSettings()`).
 
 Output ``out_dir/results.json`` (see `generalize` for the fields) and, unless ``figures=False``,
-``fig8_trajectories.png`` (final reaches), ``fig9_latent.png`` (the targets' optimal latent
-coordinates beside the learned ones) and ``loss_per_iteration.png`` (best loss so far, averaged
-over the targets).
+``fig8_trajectories.png`` (final reaches), ``fig9_latent.png`` (the targets' latent coordinates
+beside the learned ones), ``loss_per_iteration.png`` and, with a library, ``library_map.png``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
 
+from ..config import register
 from ..training import Setup, load_trained
+from .gradient import SEARCH_METHODS, search_method
 from .latent import LatentSpace
-from .search import (
-    CMAESSearch,
-    NearestFarthest,
-    initial_latent,
-    mean_initialization,
-    random_initialization,
-)
+from .library import PREDICTIONS, SOURCES, InitialStateLibrary, build_library, run_fingerprint
+from .problem import JACOBIANS, LatentProblem
+from .search import NearestFarthest, initial_latent, mean_initialization, random_initialization
 
-__all__ = ["BASES", "INITS", "parse_basis", "learned_states", "search_box", "generalize", "RESULTS"]
+__all__ = [
+    "BASES",
+    "INITS",
+    "METHODS",
+    "RESULTS",
+    "SearchSettings",
+    "generalize",
+    "learned_states",
+    "parse_basis",
+    "search_box",
+    "open_library",
+]
 
 RESULTS = "results.json"
 BASES = {"all": "ABCDEFGH", "A,C,E,G": "ACEG", "B,D,F,H": "BDFH"}
 """Named bases of learned targets: the paper's 8 and its two sets of 4 (Fig. 11)."""
-INITS = ("idw", "random", "mean")
+INITS = ("library", "idw", "mean", "random")
+METHODS = tuple(SEARCH_METHODS)
 
-_SCALE_FLOOR = 1e-3  # per-axis CMA-ES scale floor, relative to the widest axis (rho = n case)
+_SCALE_FLOOR = 1e-3  # per-axis search scale floor, relative to the widest axis (rho = n case)
+
+
+@register
+@dataclass(frozen=True)
+class SearchSettings:
+    """How new targets are searched for (the ``generalize`` command's settings).
+
+    Attributes:
+        method: ``"cmaes"``, ``"gradient"`` or ``"zero-shot"``.
+        init: first guess: ``"library"``, ``"idw"``, ``"mean"`` or ``"random"``.
+        latent_dim: latent dimension rho, 1 <= rho <= number of basis states (the gradient search
+            and the library need rho <= n - 1, where the learned states have spread).
+        iterations: CMA-ES iterations or Levenberg-Marquardt steps (the paper's 10).
+        popsize: CMA-ES candidates per target and iteration, lambda (the paper's 10).
+        sigma0: CMA-ES initial step relative to the learned coordinates' spread per axis (None:
+            0.3 from idw/mean/random starts, ``sigma0_library`` from a library start).
+        sigma0_library: CMA-ES initial step from a library start (closer than idw's).
+        search_margin: the search stays in the learned coordinates' box widened by this fraction
+            of its range per axis; None searches the whole space (the paper).
+        basis: learned targets the latent space is built from (``"all"``, ``"A,C,E,G"``, ...).
+        seed: seeds CMA-ES, the random start and the sweep's scrambling.
+        sweep: points of the library's sweep (>= 1), rolled out once when a library is built.
+        sweep_kind: ``"sobol"`` or ``"grid"``.
+        sweep_axes: latent axes the sweep spans (the first ones; at most rho).
+        prediction: how the library predicts mu^0 (`library.PREDICTIONS`).
+        neighbours: library entries per prediction, k.
+        jacobian: the gradient search's Jacobian (`problem.JACOBIANS`).
+        grow: add every solved target to the library (and save it when a path is given).
+    """
+
+    method: str = "gradient"
+    init: str = "library"
+    latent_dim: int = 4
+    iterations: int = 10
+    popsize: int = 10
+    sigma0: float | None = None
+    sigma0_library: float = 0.1
+    search_margin: float | None = 0.25
+    basis: str = "all"
+    seed: int = 0
+    sweep: int = 400
+    sweep_kind: str = "sobol"
+    sweep_axes: int = 2
+    prediction: str = "affine"
+    neighbours: int = 8
+    jacobian: str = "finite-difference"
+    grow: bool = True
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {self.method!r}")
+        if self.init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {self.init!r}")
+        for name, low in (
+            ("latent_dim", 1),
+            ("iterations", 1),
+            ("popsize", 2),
+            ("seed", 0),
+            ("sweep_axes", 1),
+            ("neighbours", 1),
+        ):
+            _check_int(name, getattr(self, name), low)
+        if isinstance(self.sweep, bool) or not isinstance(self.sweep, int) or self.sweep < 1:
+            raise ValueError(
+                f"sweep (number of sweep points) must be an integer >= 1, got {self.sweep!r}"
+            )
+        for name in ("sigma0", "sigma0_library"):
+            v = getattr(self, name)
+            if v is None and name == "sigma0":
+                continue
+            if isinstance(v, bool) or not (
+                isinstance(v, int | float) and math.isfinite(v) and v > 0
+            ):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        m = self.search_margin
+        if m is not None and (
+            isinstance(m, bool) or not (isinstance(m, int | float) and math.isfinite(m) and m >= 0)
+        ):
+            raise ValueError(f"search_margin must be a finite number >= 0 or None, got {m!r}")
+        if self.sweep_kind not in ("sobol", "grid"):
+            raise ValueError(f"sweep_kind must be 'sobol' or 'grid', got {self.sweep_kind!r}")
+        if self.prediction not in PREDICTIONS:
+            raise ValueError(f"prediction must be one of {PREDICTIONS}, got {self.prediction!r}")
+        if self.jacobian not in JACOBIANS:
+            raise ValueError(f"jacobian must be one of {JACOBIANS}, got {self.jacobian!r}")
+        if not isinstance(self.basis, str):
+            raise ValueError(
+                f"basis must be a string such as 'all' or 'A,C,E,G', got {self.basis!r}"
+            )
+
+    @classmethod
+    def paper(cls, **changes) -> SearchSettings:
+        """The paper's pipeline: rho = 2, eqs. (22)-(23) over the learned states, CMA-ES in the
+        whole plane."""
+        base = {"method": "cmaes", "init": "idw", "latent_dim": 2, "search_margin": None}
+        return cls(**{**base, **changes})
+
+    @classmethod
+    def paper_bounded(cls, **changes) -> SearchSettings:
+        """The paper's pipeline with the search kept in the learned coordinates' box (0.25)."""
+        return cls.paper(**{"search_margin": 0.25, **changes})
+
+    @property
+    def uses_library(self) -> bool:
+        return self.init == "library"
+
+
+PIPELINES = {
+    "default": SearchSettings,
+    "paper": SearchSettings.paper,
+    "paper-bounded": SearchSettings.paper_bounded,
+}
+"""Named settings (``neuromotor generalize --pipeline NAME``)."""
 
 
 def parse_basis(basis: str, names: tuple[str, ...]) -> tuple[int, ...]:
@@ -103,8 +234,8 @@ def _check_int(name: str, value, minimum: int) -> int:
     return value
 
 
-def _search_scale(latent: LatentSpace) -> torch.Tensor:
-    """Per-axis CMA-ES scale: the learned coordinates' spread, floored for rho = n."""
+def search_scale(latent: LatentSpace) -> torch.Tensor:
+    """Per-axis search scale: the learned coordinates' spread, floored for rho = n."""
     std = latent.coordinate_std.to(torch.float64)
     floor = _SCALE_FLOOR * float(std.max())
     if not floor > 0:
@@ -125,217 +256,372 @@ def search_box(latent: LatentSpace, margin: float) -> tuple[torch.Tensor, torch.
     return lo - margin * span, hi + margin * span
 
 
-def generalize(
-    checkpoint_dir: str | Path,
-    targets_file: str | Path,
-    out_dir: str | Path,
-    iterations: int = 10,
-    popsize: int = 10,
-    latent_dim: int = 2,
-    init: str = "idw",
-    basis: str = "all",
-    seed: int = 0,
-    sigma0: float | None = None,
-    search_margin: float | None = 0.25,
-    *,
-    figures: bool = True,
-    compile_plant: bool = False,
-    device: str | torch.device | None = None,
-) -> dict:
-    """Reach new targets by CMA-ES in the latent space of learned initial states (Sec. IV-B).
+@dataclass
+class _Run:
+    """What `generalize` and the studies share: a loaded run and its latent space."""
 
-    Args:
-        checkpoint_dir: a training run directory (holds ``checkpoint.pt``).
-        targets_file: CSV of new targets, as for ``evaluate`` (``x_m,y_m`` or
-            ``angle_deg,radius_m``).
-        out_dir: directory for ``results.json`` and the figures (created).
-        iterations: CMA-ES iterations (the paper's 10).
-        popsize: candidates per target and iteration, lambda (the paper's 10).
-        latent_dim: latent dimension rho, 1 <= rho <= number of basis targets.
-        init: ``"idw"`` (inverse-distance weights over the 2 nearest and 2 farthest basis
-            targets, eqs. 22-23), ``"random"`` (uniform in the bounding box of the learned
-            coordinates, seeded by ``seed``, Fig. 10) or ``"mean"`` (the mean of the learned
-            coordinates, the paper's choice for Fig. 11).
-        basis: learned targets the latent space is built from: ``"all"``, ``"A,C,E,G"``,
-            ``"B,D,F,H"`` or any comma-separated names.
-        seed: seeds the CMA-ES samples (and the random initialization); NumPy's global
-            generator is neither used nor changed.
-        sigma0: initial CMA-ES step size relative to the learned coordinates' spread per axis
-            (None: `CMAESSearch`'s default, 0.3).
-        search_margin: the search stays in the box of the learned coordinates widened by this
-            fraction of their range per axis (`search_box`); None searches the whole plane.
-            Not in the paper: far from the learned states the loss has basins of 15-35 mm
-            that trapped a few searches started at the mean (docs/experiments/generalization.md).
-        figures: write the figures.
-        compile_plant: ``Arm.compile()`` the plant for the search rollouts (one compilation
-            for the batch size ``m * popsize``, tens of seconds, then faster rollouts).
-        device: where the rollouts run (None: CPU); the latent space and the search stay on the
-            CPU.
+    config: object
+    setup: Setup
+    basis: tuple[str, ...]
+    basis_targets: torch.Tensor
+    states: torch.Tensor
+    latent: LatentSpace
+    fingerprint: dict
 
-    Returns:
-        The dict written to ``out_dir/results.json``: ``targets`` (per target: ``target_m``,
-        ``final_error_mm``, ``final_loss`` (m^2), ``best_loss_per_iteration`` (best so far after
-        each iteration, m^2), ``w_star``, ``mu0``, ``evaluations``), ``mean_error_mm``,
-        ``std_error_mm`` (population std), ``median_error_mm``, ``max_error_mm``,
-        ``mean_best_loss_per_iteration``, ``wall_time_s`` (the search: all iterations with their
-        rollouts), ``total_time_s`` (the whole call), ``rollouts``, ``loss_calls``,
-        ``rollouts_per_call``, ``seed`` and the settings (``search_box``: the box's lower and
-        upper corners, or None), and ``latent``: the basis, the
-        ``explained_variance_ratio`` per axis and its ``explained_variance`` sum, the
-        ``reconstruction_error`` of each learned state (``||s - decode(encode(s))||``, potential
-        units) with its ``relative_reconstruction_error`` (over ``||s - s_bar||``), and
-        ``learned_error_mm`` / ``reconstructed_error_mm``: final errors at the basis targets
-        from the learned states and from their latent reconstructions.
+
+def load_run(checkpoint_dir, basis: str, latent_dim: int, device=None) -> _Run:
+    """Load a trained run and fit the latent space of its basis states (eqs. 18-20).
 
     Raises:
-        ValueError: unusable checkpoint, an empty or malformed targets file, a target outside
-            the workspace, ``latent_dim`` larger than the number of basis states, or bad
-            settings.
+        ValueError: an unusable checkpoint, a bad basis, or ``latent_dim`` larger than the number
+            of basis states.
     """
-    t_start = time.perf_counter()
-    _check_int("iterations", iterations, 1)
-    _check_int("popsize", popsize, 2)
-    _check_int("latent_dim", latent_dim, 1)
-    _check_int("seed", seed, 0)
-    if search_margin is not None and not (
-        isinstance(search_margin, (int, float))
-        and math.isfinite(search_margin)
-        and search_margin >= 0
-    ):
-        raise ValueError(
-            f"search_margin must be a finite number >= 0 or None, got {search_margin!r}"
-        )
-    if init not in INITS:
-        raise ValueError(f"init must be one of {INITS}, got {init!r}")
-    search = CMAESSearch(
-        popsize=popsize,
-        iterations=iterations,
-        seed=seed,
-        **({} if sigma0 is None else {"sigma0": sigma0}),
-    )
     config, setup, _ = load_trained(checkpoint_dir, device)
-    task, reacher = setup.task, setup.reacher
-    names = task.target_names
+    names = setup.task.target_names
     idx = parse_basis(basis, names)
     if latent_dim > len(idx):
         raise ValueError(
             f"latent_dim={latent_dim} is larger than the number of learned states "
             f"({len(idx)}, basis {basis!r}); choose 1 <= latent_dim <= {len(idx)}"
         )
-    dtype = next(reacher.exec_net.buffers()).dtype
-    targets = task.read_targets_csv(targets_file, dtype=torch.float64)  # ValueError if bad
-    m = targets.shape[0]
-    targets_net = targets.to(dtype)
-
-    dev = setup.net.J_p.device
     basis_targets, states = (t.cpu() for t in learned_states(setup, idx))
-    latent = LatentSpace.fit(states.to(torch.float64), latent_dim)  # eqs. (18)-(20)
-    latent_net = latent.to(dtype)
+    latent = LatentSpace.fit(states.to(torch.float64), latent_dim)
+    fp = run_fingerprint(setup.reacher.exec_net, config.seed)
+    return _Run(config, setup, tuple(names[i] for i in idx), basis_targets, states, latent, fp)
 
-    if init == "idw":
-        mu0 = initial_latent(targets, basis_targets.to(torch.float64), latent.W, NearestFarthest())
-    elif init == "mean":
-        mu0 = mean_initialization(m, latent.W)
-    else:
-        mu0 = random_initialization(m, latent.W, torch.Generator().manual_seed(seed))
 
+def open_library(
+    run: _Run, settings: SearchSettings, path: str | Path | None, batch_rows: int | None = None
+) -> tuple[InitialStateLibrary, int]:
+    """The library of a search: loaded from ``path`` if it exists, else built (learned + sweep).
+
+    Returns:
+        (library, rollouts spent building it: 0 when loaded).
+    """
+    if path is not None and Path(path).exists():
+        lib = InitialStateLibrary.load(path, run.latent, run.fingerprint)
+        if lib.basis != run.basis:
+            raise ValueError(
+                f"library file {str(path)!r} was built on the basis {','.join(lib.basis)}, "
+                f"this search uses {','.join(run.basis)}"
+            )
+        return lib, 0
+    rho, n = run.latent.rho, run.latent.n_states
+    if rho > n - 1:
+        raise ValueError(
+            f"a library needs latent_dim <= {n - 1} (the learned states' spread), got {rho}"
+        )
+    box = search_box(run.latent, 0.25 if settings.search_margin is None else settings.search_margin)
+    lib = build_library(
+        run.setup.reacher, run.latent, run.fingerprint, run.basis, settings.sweep, box,
+        settings.sweep_kind, settings.sweep_axes, settings.seed, batch_rows,
+    )  # fmt: skip
+    return lib, lib.size
+
+
+def _first_guess(run, settings, targets, library) -> torch.Tensor:
+    m = targets.shape[0]
+    if settings.init == "library":
+        return library.predict(targets, settings.prediction, settings.neighbours).mu0
+    if settings.init == "idw":
+        return initial_latent(
+            targets, run.basis_targets.to(torch.float64), run.latent.W, NearestFarthest()
+        )  # eqs. (22)-(23)
+    if settings.init == "mean":
+        return mean_initialization(m, run.latent.W)
+    return random_initialization(m, run.latent.W, torch.Generator().manual_seed(settings.seed))
+
+
+def _method(settings: SearchSettings):
+    if settings.method == "cmaes":
+        sigma0 = settings.sigma0
+        if sigma0 is None:
+            sigma0 = settings.sigma0_library if settings.uses_library else 0.3
+        return search_method(
+            "cmaes",
+            popsize=settings.popsize,
+            iterations=settings.iterations,
+            sigma0=sigma0,
+            seed=settings.seed,
+        )
+    if settings.method == "gradient":
+        return search_method("gradient", iterations=settings.iterations, jacobian=settings.jacobian)
+    return search_method("zero-shot")
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedSearch:
+    """A search ready to run: ``method.run(problem, mu0, scale, bounds)`` (`prepare_search`)."""
+
+    settings: SearchSettings
+    method: object
+    problem: LatentProblem
+    mu0: torch.Tensor
+    scale: torch.Tensor
+    bounds: tuple[torch.Tensor, torch.Tensor] | None
+    guess_time_s: float
+
+
+def prepare_search(
+    run: _Run, settings: SearchSettings, targets, library=None, batch_rows: int | None = None
+) -> PreparedSearch:
+    """The method, problem, first guesses, scale and box of a search (nothing rolled out).
+
+    Raises:
+        ValueError: a latent dimension the method cannot use, or a library start without one.
+    """
+    rho, n = run.latent.rho, run.latent.n_states
+    if settings.method == "gradient" and rho > n - 1:
+        raise ValueError(
+            f"the gradient search needs latent_dim <= {n - 1}: the last axis of a latent space of "
+            f"{n} states has no spread, got latent_dim={rho}"
+        )
+    if settings.uses_library and library is None:
+        raise ValueError("init 'library' needs a library (InitialStateLibrary)")
+    problem = LatentProblem(run.setup.reacher, run.latent, targets, batch_rows)
+    method = _method(settings)
+    t0 = time.perf_counter()
+    mu0 = _first_guess(run, settings, targets, library)
+    box = None
+    if settings.search_margin is not None:
+        box = search_box(run.latent, float(settings.search_margin))
+        mu0 = torch.minimum(torch.maximum(mu0, box[0]), box[1])
+    return PreparedSearch(
+        settings, method, problem, mu0, search_scale(run.latent), box, time.perf_counter() - t0
+    )
+
+
+def finish_search(prep: PreparedSearch, result, search_time_s: float) -> dict:
+    """The reaches from ``w*`` (one more batched rollout) and what `search_targets` returns."""
+    search_rollouts = prep.problem.rollouts.clone()
+    best = prep.problem.outcome(result.w_best, torch.arange(prep.problem.m))
+    return {
+        "problem": prep.problem,
+        "result": result,
+        "outcome": best,
+        "mu0": prep.mu0,
+        "search_time_s": search_time_s,
+        "search_rollouts": search_rollouts,
+    }
+
+
+def search_targets(
+    run: _Run, settings: SearchSettings, targets, library=None, batch_rows: int | None = None
+) -> dict:
+    """First guess and search for ``targets`` (m, 2) m in ``run``'s latent space (no files).
+
+    Returns:
+        dict with ``problem`` (`LatentProblem`, its rollout count), ``result`` (`SearchResult`),
+        ``outcome`` (the reaches from ``w*``), ``mu0``, ``search_time_s`` (first guess and
+        search) and ``search_rollouts`` (per target, the final reaches not included).
+    """
+    prep = prepare_search(run, settings, targets, library, batch_rows)
+    t0 = time.perf_counter()
+    result = prep.method.run(prep.problem, prep.mu0, scale=prep.scale, bounds=prep.bounds)
+    return finish_search(prep, result, prep.guess_time_s + time.perf_counter() - t0)
+
+
+def generalize(
+    checkpoint_dir: str | Path,
+    targets_file: str | Path,
+    out_dir: str | Path,
+    settings: SearchSettings | None = None,
+    *,
+    library: str | Path | None = None,
+    figures: bool = True,
+    compile_plant: bool = False,
+    batch_rows: int | None = None,
+    device: str | torch.device | None = None,
+    **changes,
+) -> dict:
+    """Reach new targets from the latent space of learned initial states (Sec. IV-B).
+
+    Args:
+        checkpoint_dir: a training run directory (holds ``checkpoint.pt``).
+        targets_file: CSV of new targets, as for ``evaluate`` (``x_m,y_m`` or
+            ``angle_deg,radius_m``).
+        out_dir: directory for ``results.json`` and the figures (created).
+        settings: the search (`SearchSettings()`, the defaults, if None).
+        library: path of the initial-state library: loaded when it exists (and checked against
+            the run and the latent space), else built; grown by the solved targets and saved
+            there (``settings.grow``). None: a library is built in memory when ``init`` is
+            ``"library"`` and not kept.
+        figures: write the figures.
+        compile_plant: ``Arm.compile()`` the plant for the search rollouts (give ``batch_rows``
+            too, so that it compiles for one batch size).
+        batch_rows: roll out in calls of exactly this many rows (None: as they come).
+        device: where the rollouts run (None: CPU); the latent space and the search stay on the
+            CPU.
+        **changes: fields of `SearchSettings` to change (e.g. ``iterations=5``).
+
+    Returns:
+        The dict written to ``out_dir/results.json``: the settings (``method``, ``init``,
+        ``latent_dim``, ...), ``targets`` (per target: ``target_m``, ``final_error_mm``,
+        ``final_speed_mps``, ``final_loss`` (m^2), ``best_loss_per_iteration`` (best so far after
+        each iteration, m^2), ``best_error_mm_per_iteration``, ``w_star``, ``mu0``,
+        ``evaluations``), ``mean_error_mm``, ``std_error_mm`` (population std),
+        ``median_error_mm``, ``max_error_mm``, ``mean_final_speed_mps``,
+        ``mean_best_loss_per_iteration``, ``mean_error_mm_per_iteration``, ``wall_time_s`` (the
+        search with the library's sweep, without loading), ``sweep_time_s``, ``total_time_s``,
+        ``rollouts`` (rollout-equivalents of the search), ``sweep_rollouts``,
+        ``rollouts_per_target`` (search plus the sweep's share), ``loss_calls``,
+        ``rollouts_per_call``, ``library_size`` (entries the first guesses came from, 0 without
+        a library), ``library_size_after``, ``library_sources``, ``search_box`` and
+        ``latent``: the basis, the ``explained_variance_ratio`` per axis and its
+        ``explained_variance`` sum, the ``reconstruction_error`` of each learned state with its
+        ``relative_reconstruction_error``, and ``learned_error_mm`` /
+        ``reconstructed_error_mm`` at the basis targets.
+
+    Raises:
+        ValueError: unusable checkpoint or library file, an empty or malformed targets file, a
+            target outside the workspace, ``latent_dim`` outside what the method allows, or bad
+            settings.
+    """
+    t_start = time.perf_counter()
+    settings = SearchSettings() if settings is None else settings
+    if not isinstance(settings, SearchSettings):
+        raise ValueError(f"settings must be SearchSettings, got {type(settings).__name__}")
+    settings = dataclasses.replace(settings, **changes)  # validated
+    run = load_run(checkpoint_dir, settings.basis, settings.latent_dim, device)
+    setup = run.setup
+    targets = setup.task.read_targets_csv(targets_file, dtype=torch.float64)  # ValueError if bad
+    m = targets.shape[0]
     if compile_plant:
         setup.arm.compile()
+    t_load = time.perf_counter()
 
-    calls: list[int] = []
+    lib, sweep_rollouts = None, 0
+    if settings.uses_library or library is not None:
+        lib, sweep_rollouts = open_library(run, settings, library, batch_rows)
+    sweep_time = time.perf_counter() - t_load
+    found = search_targets(
+        run, settings, targets, lib if settings.uses_library else None, batch_rows
+    )
+    wall = sweep_time + found["search_time_s"]
+    result, best, problem = found["result"], found["outcome"], found["problem"]
+    size_before = 0 if lib is None else lib.size
+    if lib is not None and settings.grow:
+        lib = lib.extend(result.w_best, best.hand_pos, best.hand_vel, "solved")
+        if library is not None:
+            lib.save(library)
 
-    def loss_fn(W: torch.Tensor, target_index: torch.Tensor) -> torch.Tensor:
-        calls.append(W.shape[0])
-        with torch.no_grad():
-            x_e0 = latent_net.decode(W.to(dtype)).to(dev)  # eq. (24)
-            goal = targets_net[target_index].to(dev)
-            loss = reacher.loss_from_initial_states(x_e0, goal)  # eq. (32)
-        return loss.to(device="cpu", dtype=torch.float64)
-
-    t0 = time.perf_counter()
-    box = None if search_margin is None else search_box(latent, float(search_margin))
-    result = search.run(loss_fn, mu0, scale=_search_scale(latent), bounds=box)
-    search_time = time.perf_counter() - t0
-
-    with torch.no_grad():
-        x_best = latent_net.decode(result.w_best.to(dtype)).to(dev)
-        goal = targets_net.to(dev)
-        o = reacher.outcome(x_best, goal)
-        final_loss = o.loss.to(device="cpu", dtype=torch.float64)
-        final_err = o.error_mm.to(device="cpu", dtype=torch.float64)
-        learned_err = reacher.final_error_mm(states.to(dev), basis_targets.to(dev)).cpu()
-        recon = latent_net.decode(latent_net.encode(states))
-        recon_err_mm = reacher.final_error_mm(recon.to(dev), basis_targets.to(dev)).cpu()
-    recon_err = latent.reconstruction_error(states.to(torch.float64))
-    spread = (states.to(torch.float64) - latent.mean).norm(dim=-1)
+    errors_per_it = _error_per_iteration(problem, result)
+    final_err, final_speed = best.error_mm, best.hand_vel.norm(dim=-1)
     best_so_far = result.best_loss_so_far  # (iterations, m)
-    evr = latent.explained_variance_ratio
-
+    search_rollouts = found["search_rollouts"]
     per_target = [
         {
             "target_m": targets[j].tolist(),
             "final_error_mm": float(final_err[j]),
-            "final_loss": float(final_loss[j]),
+            "final_speed_mps": float(final_speed[j]),
+            "final_loss": float(best.loss[j]),
             "best_loss_per_iteration": best_so_far[:, j].tolist(),
+            "best_error_mm_per_iteration": errors_per_it[:, j].tolist(),
             "w_star": result.w_best[j].tolist(),
             "mu0": result.mu0[j].tolist(),
             "evaluations": int(result.evaluations[j]),
+            "rollouts": float(search_rollouts[j]),
         }
         for j in range(m)
     ]
+    box = None if settings.search_margin is None else search_box(run.latent, settings.search_margin)
     out = {
         "checkpoint": str(Path(checkpoint_dir)),
         "targets_file": str(Path(targets_file)),
-        "seed": seed,
-        "iterations": iterations,
-        "popsize": popsize,
-        "latent_dim": latent_dim,
-        "init": init,
-        "sigma0": search.sigma0,
-        "search_margin": search_margin,
+        **dataclasses.asdict(settings),
+        "library_file": None if library is None else str(Path(library)),
         "search_box": None if box is None else [box[0].tolist(), box[1].tolist()],
-        "dtype": str(dtype).removeprefix("torch."),
-        "training_seed": config.seed,
+        "dtype": str(problem.dtype).removeprefix("torch."),
+        "training_seed": run.config.seed,
         "n_targets": m,
         "targets": per_target,
         "mean_error_mm": float(final_err.mean()),
         "std_error_mm": float(final_err.std(unbiased=False)),
         "median_error_mm": float(final_err.median()),
         "max_error_mm": float(final_err.max()),
+        "mean_final_speed_mps": float(final_speed.mean()),
         "mean_best_loss_per_iteration": best_so_far.mean(dim=1).tolist(),
-        "wall_time_s": search_time,
-        "total_time_s": time.perf_counter() - t_start,
-        "rollouts": int(sum(calls)),
-        "loss_calls": len(calls),
-        "rollouts_per_call": calls[0],
-        "latent": {
-            "basis": [names[i] for i in idx],
-            "basis_targets_m": basis_targets.tolist(),
-            "explained_variance_ratio": evr.tolist(),
-            "explained_variance": float(evr.sum()),
-            "eigenvalues": latent.eigenvalues.tolist(),
-            "reconstruction_error": recon_err.tolist(),
-            "relative_reconstruction_error": (recon_err / spread.clamp_min(1e-30)).tolist(),
-            "learned_state_norm": states.to(torch.float64).norm(dim=-1).tolist(),
-            "learned_coordinates": latent.W.tolist(),
-            "learned_error_mm": learned_err.tolist(),
-            "reconstructed_error_mm": recon_err_mm.tolist(),
-        },
+        "mean_error_mm_per_iteration": errors_per_it.mean(dim=1).tolist(),
+        "wall_time_s": wall,
+        "sweep_time_s": sweep_time,
+        "load_time_s": t_load - t_start,
+        "rollouts": float(search_rollouts.sum()),
+        "sweep_rollouts": sweep_rollouts,
+        "rollouts_per_target": float(search_rollouts.mean()) + sweep_rollouts / m,
+        "loss_calls": len(problem.calls) - 1,
+        "rollouts_per_call": problem.calls[0],
+        "library_size": size_before if settings.uses_library else 0,
+        "library_size_after": 0 if lib is None else lib.size,
+        "library_sources": {} if lib is None else {s: lib.count(s) for s in SOURCES},
+        "latent": _latent_summary(run),
     }
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if figures:
-        _write_figures(setup, latent_net, result, targets, out, out_dir)
-        out["total_time_s"] = time.perf_counter() - t_start
+        _write_figures(run, result, targets, out, out_dir, lib)
+    out["total_time_s"] = time.perf_counter() - t_start
     (out_dir / RESULTS).write_text(json.dumps(out, indent=1))
     return out
 
 
-def _write_figures(setup, latent_net, result, targets, out, out_dir):
-    from ..plotting.generalization import plot_latent_coordinates, plot_loss_per_iteration
+def _error_per_iteration(problem: LatentProblem, result) -> torch.Tensor:
+    """(iterations, m) final error (mm) of the best-so-far candidate after each iteration.
+
+    Looked up in the problem's log of evaluated rows (no extra rollouts).
+    """
+    lookup = problem.error_lookup()
+    it, m = result.losses.shape[:2]
+    flat_loss = result.losses.reshape(it, m, -1)
+    flat_w = result.candidates.reshape(it, m, -1, result.candidates.shape[-1])
+    out = torch.empty(it, m, dtype=torch.float64)
+    for j in range(m):
+        best, err = math.inf, math.nan
+        for g in range(it):
+            i = int(flat_loss[g, j].argmin())
+            if float(flat_loss[g, j, i]) < best:
+                best = float(flat_loss[g, j, i])
+                err = lookup.get((j, tuple(flat_w[g, j, i].tolist())), math.nan)
+            out[g, j] = err
+    return out
+
+
+def _latent_summary(run: _Run) -> dict:
+    latent, states, setup = run.latent, run.states, run.setup
+    reacher, dev = setup.reacher, setup.net.J_p.device
+    latent_net = latent.to(states.dtype)
+    with torch.no_grad():
+        learned_err = reacher.final_error_mm(states.to(dev), run.basis_targets.to(dev)).cpu()
+        recon = latent_net.decode(latent_net.encode(states))
+        recon_err_mm = reacher.final_error_mm(recon.to(dev), run.basis_targets.to(dev)).cpu()
+    recon_err = latent.reconstruction_error(states.to(torch.float64))
+    spread = (states.to(torch.float64) - latent.mean).norm(dim=-1)
+    evr = latent.explained_variance_ratio
+    return {
+        "basis": list(run.basis),
+        "basis_targets_m": run.basis_targets.tolist(),
+        "explained_variance_ratio": evr.tolist(),
+        "explained_variance": float(evr.sum()),
+        "eigenvalues": latent.eigenvalues.tolist(),
+        "reconstruction_error": recon_err.tolist(),
+        "relative_reconstruction_error": (recon_err / spread.clamp_min(1e-30)).tolist(),
+        "learned_state_norm": states.to(torch.float64).norm(dim=-1).tolist(),
+        "learned_coordinates": latent.W.tolist(),
+        "learned_error_mm": learned_err.tolist(),
+        "reconstructed_error_mm": recon_err_mm.tolist(),
+    }
+
+
+def _write_figures(run, result, targets, out, out_dir, lib):
+    from ..plotting.generalization import (
+        plot_latent_coordinates,
+        plot_library_map,
+        plot_loss_per_iteration,
+    )
     from ..plotting.learning import plot_reaches
 
-    dtype = latent_net.V.dtype
+    setup = run.setup
+    dtype = run.states.dtype
+    latent_net = run.latent.to(dtype)
     with torch.no_grad():
         dev = setup.net.J_p.device
         reach = setup.reacher.reach(latent_net.decode(result.w_best.to(dtype)).to(dev))
@@ -349,7 +635,7 @@ def _write_figures(setup, latent_net, result, targets, out, out_dir):
         labels,
         out_dir / "fig8_trajectories.png",
         title=(
-            f"{targets.shape[0]} new targets after {out['iterations']} CMA-ES iterations: "
+            f"{m} new targets, {out['method']} ({out['iterations']} iterations): "
             f"{out['mean_error_mm']:.2f} +- {out['std_error_mm']:.2f} mm"
         ),
     )
@@ -357,14 +643,26 @@ def _write_figures(setup, latent_net, result, targets, out, out_dir):
     plot_latent_coordinates(
         result.w_best.cpu().numpy(),
         radius.cpu().numpy(),
-        latent_net.W.to(torch.float64).cpu().numpy(),
+        run.latent.W.to(torch.float64).cpu().numpy(),
         out["latent"]["basis"],
         out_dir / "fig9_latent.png",
     )
     curve = torch.tensor(out["mean_best_loss_per_iteration"])
     if math.isfinite(float(curve.sum())):
         plot_loss_per_iteration(
-            {out["init"]: [curve.cpu().numpy()]},
+            {f"{out['method']}, {out['init']} start": [curve.cpu().numpy()]},
             out_dir / "loss_per_iteration.png",
-            title=f"best loss so far, mean over {targets.shape[0]} targets",
+            title=f"best loss so far, mean over {m} targets",
+            x_label="iteration",
+        )
+    if lib is not None:
+        plot_library_map(
+            lib.hand_pos_m.numpy(),
+            lib.source.numpy(),
+            SOURCES,
+            targets.numpy(),
+            start,
+            setup.task.radius_m,
+            out_dir / "library_map.png",
+            title=f"library of {lib.size} reaches (training seed {run.config.seed})",
         )

@@ -21,7 +21,7 @@ so a search neither depends on nor changes ``numpy.random``'s global state.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -348,10 +348,35 @@ class CMAESSearch:
                 ``mu0`` outside ``bounds``, or a loss of the wrong shape or with non-finite
                 values.
         """
+        steps = self.steps(mu0, scale, bounds)
+        rows = next(steps)
+        try:
+            while True:
+                W, target_index = rows
+                rows = steps.send(loss_fn(W, target_index))
+        except StopIteration as done:
+            return done.value
+
+    def steps(
+        self,
+        mu0: torch.Tensor,
+        scale: float | torch.Tensor | None = None,
+        bounds: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> Generator[tuple[torch.Tensor, torch.Tensor], torch.Tensor, SearchResult]:
+        """`run` as a generator, for driving several searches in lock step (`run_together`).
+
+        Yields ``(W, target_index)`` once per iteration (as `run` passes them to ``loss_fn``),
+        receives their losses through ``send``, and returns the `SearchResult` (as
+        ``StopIteration.value``). The arguments are checked before the first yield.
+        """
         mu0 = _check_points(mu0, "mu0").detach().to(device="cpu", dtype=torch.float64)
         m, rho = mu0.shape
         stds = _check_scale(scale, rho)
         box = None if bounds is None else _check_bounds(bounds, mu0)
+        return self._steps(mu0, stds, box)
+
+    def _steps(self, mu0, stds, box):
+        m, rho = mu0.shape
         lam = self.popsize
         seeds = np.random.SeedSequence(self.seed).spawn(m)
         options_base = {
@@ -380,7 +405,7 @@ class CMAESSearch:
             with _numpy_global_state_kept():
                 asked = [es.ask() for es in strategies]  # eq. (21)
             candidates[g] = torch.from_numpy(np.asarray(asked, dtype=np.float64))
-            f = loss_fn(candidates[g].reshape(m * lam, rho).clone(), target_index.clone())
+            f = yield candidates[g].reshape(m * lam, rho).clone(), target_index.clone()
             losses[g] = _check_losses(f, m, lam, g).reshape(m, lam)
             with _numpy_global_state_kept():
                 for j, es in enumerate(strategies):

@@ -1,0 +1,216 @@
+"""The initial-state library: sweeps, prediction of mu^0, growth, files (synthetic, no rollouts)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from neuromotor.generalization import InitialStateLibrary, LatentSpace, sweep_points
+
+G1, G2 = 1.0, 0.005
+
+
+def _latent(rho: int = 2, n: int = 8, N: int = 12, seed: int = 0) -> LatentSpace:
+    g = torch.Generator().manual_seed(seed)
+    return LatentSpace.fit(torch.randn(n, N, generator=g, dtype=torch.float64), rho)
+
+
+FP = {"training_seed": 0, "execution_network_sha256": "ab" * 32}
+A = torch.tensor([[0.010, 0.004], [-0.003, 0.012]], dtype=torch.float64)  # m per latent unit
+P0 = torch.tensor([0.30, 0.10], dtype=torch.float64)
+
+
+def _affine_library(latent: LatentSpace, n: int = 200, seed: int = 1, vel=None):
+    """Entries whose endpoint is an exact affine function of w (and whose speed is ``vel``)."""
+    g = torch.Generator().manual_seed(seed)
+    w = 4 * torch.rand(n, latent.rho, generator=g, dtype=torch.float64) - 2
+    pos = P0 + w[:, :2] @ A.T
+    v = torch.zeros(n, 2, dtype=torch.float64) if vel is None else vel(w)
+    lib = InitialStateLibrary.empty(latent, FP, "ABCDEFGH", G1, G2)
+    return lib.extend(w, pos, v, "sweep")
+
+
+# --------------------------------------------------------------------------- sweeps
+def test_sobol_sweep_fills_the_box_on_the_swept_axes_only():
+    lo = torch.tensor([-1.0, -2.0, -3.0])
+    hi = torch.tensor([1.0, 2.0, 3.0])
+    pts = sweep_points(lo, hi, 256, "sobol", axes=2, seed=3)
+    assert pts.shape == (256, 3) and pts.dtype == torch.float64
+    assert bool((pts[:, :2] >= lo[:2]).all() and (pts[:, :2] <= hi[:2]).all())
+    assert torch.equal(pts[:, 2], torch.zeros(256, dtype=torch.float64))
+    # a (0, m, 2)-net in base 2: every cell of a 16 x 16 grid of the box holds one point
+    cells = ((pts[:, :2] - lo[:2]) / (hi[:2] - lo[:2]) * 16).floor().to(torch.int64)
+    assert len({tuple(c) for c in cells.tolist()}) == 256
+    assert torch.equal(pts, sweep_points(lo, hi, 256, "sobol", axes=2, seed=3))
+    assert not torch.equal(pts, sweep_points(lo, hi, 256, "sobol", axes=2, seed=4))
+
+
+def test_grid_sweep_spans_the_corners():
+    pts = sweep_points(torch.tensor([0.0, 0.0]), torch.tensor([1.0, 2.0]), 225, "grid")
+    assert pts.shape == (225, 2)
+    assert {tuple(p) for p in pts[[0, -1]].tolist()} == {(0.0, 0.0), (1.0, 2.0)}
+    assert len(set(pts[:, 0].tolist())) == 15
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"n": 0}, "at least 1 point"),
+        ({"n": 10, "kind": "halton"}, "sobol"),
+        ({"n": 10, "axes": 3}, "axes"),
+    ],
+)
+def test_bad_sweeps_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        sweep_points(torch.tensor([0.0, 0.0]), torch.tensor([1.0, 1.0]), **kwargs)
+
+
+# --------------------------------------------------------------------------- prediction
+@pytest.mark.parametrize("method", ["affine", "linear-model"])
+def test_fits_recover_the_latent_point_of_an_affine_endpoint_map(method):
+    lat = _latent()
+    lib = _affine_library(lat)
+    w_true = torch.tensor([[0.3, -0.7], [1.1, 0.4], [-1.5, -0.2]], dtype=torch.float64)
+    targets = P0 + w_true @ A.T
+    pred = lib.predict(targets, method, k=8)
+    assert not pred.fallback.any()
+    torch.testing.assert_close(pred.mu0, w_true, rtol=0, atol=1e-9)
+
+
+def test_idw_is_eq_23_over_the_nearest_entries():
+    lat = _latent()
+    lib = _affine_library(lat, n=50)
+    target = torch.tensor([[0.305, 0.101]], dtype=torch.float64)
+    pred = lib.predict(target, "idw", k=4)
+    d = (lib.hand_pos_m - target).norm(dim=-1)
+    near = torch.argsort(d)[:4]
+    assert set(pred.neighbours[0].tolist()) == set(near.tolist())
+    a = (1 / d[near]) / (1 / d[near]).sum()
+    torch.testing.assert_close(pred.mu0[0], (a[:, None] * lib.w[near]).sum(0))
+
+
+def test_an_entry_on_the_target_at_rest_is_its_own_prediction():
+    lat = _latent()
+    lib = _affine_library(lat, n=50)
+    pred = lib.predict(lib.hand_pos_m[[7]], "idw", k=4)
+    torch.testing.assert_close(pred.mu0, lib.w[[7]], rtol=0, atol=1e-5)
+
+
+def test_slow_entries_are_preferred():
+    """Two entries end at the same point; only the one that stops there is a neighbour."""
+    lat = _latent()
+    lib = InitialStateLibrary.empty(lat, FP, "ABCDEFGH", G1, G2)
+    p = torch.tensor([[0.3, 0.1], [0.3, 0.1], [0.31, 0.1]], dtype=torch.float64)
+    v = torch.tensor([[0.2, 0.0], [0.0, 0.0], [0.0, 0.0]], dtype=torch.float64)
+    lib = lib.extend(torch.arange(6.0).reshape(3, 2), p, v, "sweep")
+    scores = lib.scores(p[:1])
+    torch.testing.assert_close(scores[0], torch.tensor([G2 * 0.04, 0.0, 1e-4], dtype=torch.float64))
+    assert lib.predict(p[:1], "idw", k=2).neighbours[0].tolist() == [1, 2]
+
+
+def test_an_ill_conditioned_fit_falls_back_to_idw():
+    lat = _latent()
+    lib = InitialStateLibrary.empty(lat, FP, "ABCDEFGH", G1, G2)
+    t = torch.linspace(0, 1, 6, dtype=torch.float64)
+    pos = torch.stack([0.3 + 0.01 * t, 0.1 + 0.02 * t], -1)  # endpoints on a line
+    lib = lib.extend(torch.stack([t, -t], -1), pos, torch.zeros(6, 2), "sweep")
+    target = torch.tensor([[0.305, 0.11]], dtype=torch.float64)
+    pred = lib.predict(target, "affine", k=6)
+    assert pred.fallback.tolist() == [True]
+    torch.testing.assert_close(pred.mu0, lib.predict(target, "idw", k=6).mu0)
+    assert torch.isfinite(pred.mu0).all()
+
+
+def test_the_linear_model_trades_position_for_speed_as_eq_32_does():
+    """Speed grows along w_2: the model's optimum stops short where eq. (32) balances them."""
+    lat = _latent()
+    c = 0.05  # m/s per latent unit along w_2
+    lib = _affine_library(lat, vel=lambda w: torch.stack([0 * w[:, 0], c * w[:, 1]], -1))
+    w_on = torch.tensor([[0.2, 1.0]], dtype=torch.float64)
+    target = P0 + w_on @ A.T
+    got = lib.predict(target, "linear-model", k=12).mu0
+    # exact minimizer of ||A (w - w_on)||^2 + G2 c^2 w_2^2 over w
+    M = A.T @ A + torch.diag(torch.tensor([0.0, G2 * c**2], dtype=torch.float64))
+    exact = torch.linalg.solve(M, A.T @ A @ w_on[0])
+    torch.testing.assert_close(got[0], exact, rtol=0, atol=1e-6)
+    assert float(got[0, 1]) < 1.0
+
+
+def test_bad_predictions_raise():
+    lib = _affine_library(_latent(), n=10)
+    t = torch.tensor([[0.3, 0.1]], dtype=torch.float64)
+    with pytest.raises(ValueError, match="prediction must be"):
+        lib.predict(t, "kriging")
+    with pytest.raises(ValueError, match="k"):
+        lib.predict(t, "idw", k=0)
+    with pytest.raises(ValueError, match="empty"):
+        InitialStateLibrary.empty(_latent(), FP, "A,B").predict(t)
+
+
+# --------------------------------------------------------------------------- growth and files
+def test_extend_counts_sources_and_lift_pads_new_axes():
+    lat2, lat4 = _latent(2), _latent(4)
+    lib = _affine_library(lat2, n=5).extend(torch.ones(2, 2), torch.ones(2, 2), torch.zeros(2, 2),
+                                            "solved")  # fmt: skip
+    assert lib.size == 7 and lib.count("sweep") == 5 and lib.count("solved") == 2
+    big = lib.lift(lat4)
+    assert big.w.shape == (7, 4) and torch.equal(big.w[:, :2], lib.w)
+    assert torch.equal(big.w[:, 2:], torch.zeros(7, 2, dtype=torch.float64))
+    with pytest.raises(ValueError, match="does not extend"):
+        lib.lift(_latent(4, seed=5))
+    with pytest.raises(ValueError, match="source must be"):
+        lib.extend(torch.ones(1, 2), torch.ones(1, 2), torch.zeros(1, 2), "guessed")
+
+
+def test_save_and_load_round_trip(tmp_path):
+    lat = _latent()
+    lib = _affine_library(lat, n=20)
+    path = lib.save(tmp_path / "lib.pt")
+    back = InitialStateLibrary.load(path, lat, FP)
+    for name in ("w", "hand_pos_m", "hand_vel_mps", "source"):
+        assert torch.equal(getattr(back, name), getattr(lib, name))
+    assert back.basis == lib.basis and back.fingerprint == FP
+    assert (back.gamma1, back.gamma2_s2) == (G1, G2)
+
+
+def test_a_library_of_another_run_or_latent_space_is_refused(tmp_path):
+    lat = _latent()
+    path = _affine_library(lat, n=20).save(tmp_path / "lib.pt")
+    other = {**FP, "execution_network_sha256": "cd" * 32}
+    with pytest.raises(ValueError, match="belongs to another run"):
+        InitialStateLibrary.load(path, lat, other)
+    with pytest.raises(ValueError, match="another latent space"):
+        InitialStateLibrary.load(path, _latent(seed=9), FP)
+    with pytest.raises(ValueError, match="another latent space"):
+        InitialStateLibrary.load(path, _latent(rho=3), FP)
+
+
+@pytest.mark.parametrize(
+    ("content", "match"),
+    [(b"not a torch file", "corrupt"), (None, "does not exist")],
+)
+def test_a_corrupt_or_missing_file_is_refused(tmp_path, content, match):
+    path = tmp_path / "lib.pt"
+    if content is not None:
+        path.write_bytes(content)
+    with pytest.raises(ValueError, match=match):
+        InitialStateLibrary.load(path)
+
+
+def test_a_file_that_is_not_a_library_is_refused(tmp_path):
+    torch.save({"format": "something else"}, tmp_path / "x.pt")
+    with pytest.raises(ValueError, match="not an initial-state library"):
+        InitialStateLibrary.load(tmp_path / "x.pt")
+    lib = _affine_library(_latent(), n=3)
+    lib.save(tmp_path / "y.pt")
+    data = torch.load(tmp_path / "y.pt", weights_only=True)
+    data["w"] = data["w"][:, :1]
+    torch.save(data, tmp_path / "y.pt")
+    with pytest.raises(ValueError, match="corrupt"):
+        InitialStateLibrary.load(tmp_path / "y.pt")
+    data["w"] = torch.full((3, 2), math.nan, dtype=torch.float64)
+    torch.save(data, tmp_path / "y.pt")
+    with pytest.raises(ValueError, match="corrupt"):
+        InitialStateLibrary.load(tmp_path / "y.pt")
