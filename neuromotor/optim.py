@@ -47,12 +47,16 @@ class LevenbergMarquardt:
         damping: initial ``mu``, relative to ``trace(J^T J) / R`` (> 0).
         increase: factor on ``mu`` after a rejected step (> 1).
         decrease: divisor of ``mu`` after an accepted step (> 1).
+        trials: damping multipliers tried side by side from the second iteration on: each
+            iteration evaluates one trial point per multiplier (``mu * trials[k]``) in the same
+            call and keeps the best; ``(1.0,)`` (the default) is plain Levenberg-Marquardt.
     """
 
     iterations: int = 30
     damping: float = 1e-2
     increase: float = 4.0
     decrease: float = 3.0
+    trials: tuple[float, ...] = (1.0,)
 
     def __post_init__(self) -> None:
         it = self.iterations
@@ -68,6 +72,13 @@ class LevenbergMarquardt:
             v = getattr(self, name)
             if not (isinstance(v, int | float) and v > 1 and math.isfinite(v)):
                 raise ValueError(f"{name} must be > 1, got {v!r}")
+        t = self.trials
+        if (
+            not isinstance(t, tuple)
+            or not t
+            or not all(isinstance(v, int | float) and 0 < v < math.inf for v in t)
+        ):
+            raise ValueError(f"trials must be a non-empty tuple of numbers > 0, got {t!r}")
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,6 +149,8 @@ def levenberg_marquardt(
     if bounds is not None:
         lo, hi = (torch.as_tensor(b, dtype=x0.dtype, device=x0.device) for b in bounds)
     x = x0.detach()
+    if len(opt.trials) > 1:
+        return _with_trials(residuals, x, opt, lam, lo, hi, callback)
     B, P = x.shape
     best_x = best_r = best_J = None
     best_L = torch.full((B,), math.inf, dtype=x.dtype, device=x.device)
@@ -174,6 +187,64 @@ def levenberg_marquardt(
             x = best_x + dx
             if lo is not None:
                 x = torch.minimum(torch.maximum(x, lo), hi)
+        if callback is not None:
+            callback(it, _result(best_x, best_r, best_J, best_L, trial_x, trial_L, mu))
+    return _result(best_x, best_r, best_J, best_L, trial_x, trial_L, mu)
+
+
+def _step(best_x, best_r, best_J, mu, lam, lo, hi):
+    """The damped Gauss-Newton trial point from the best point (as in the plain loop)."""
+    B, R, P = best_J.shape
+    eye = torch.eye(R if P > R else P, dtype=best_x.dtype, device=best_x.device)
+    g = (best_J.transpose(-1, -2) @ best_r.unsqueeze(-1)).squeeze(-1) + lam * best_x
+    c = lam + mu * (best_J**2).sum((-1, -2)) / R
+    c = torch.clamp(c, min=torch.finfo(best_x.dtype).tiny)
+    if P > R:
+        JJt = best_J @ best_J.transpose(-1, -2)
+        sol = torch.linalg.solve(JJt + c[:, None, None] * eye, best_J @ g.unsqueeze(-1))
+        dx = -(g - (best_J.transpose(-1, -2) @ sol).squeeze(-1)) / c[:, None]
+    else:
+        JtJ = best_J.transpose(-1, -2) @ best_J
+        dx = -torch.linalg.solve(JtJ + c[:, None, None] * eye, g.unsqueeze(-1)).squeeze(-1)
+    x = best_x + dx
+    if lo is not None:
+        x = torch.minimum(torch.maximum(x, lo), hi)
+    return x
+
+
+def _with_trials(residuals, x, opt, lam, lo, hi, callback) -> LMResult:
+    """Levenberg-Marquardt with several damping values tried per iteration (one call)."""
+    B, P = x.shape
+    mult = torch.tensor(opt.trials, dtype=x.dtype, device=x.device)
+    K = mult.numel()
+    r, J = residuals(x)
+    R = _check_residuals(r, J, B, P, 0)
+    best_x, best_r, best_J = x.clone(), r.clone(), J.clone()
+    best_L = (r**2).sum(-1) + lam * (x**2).sum(-1)
+    mu = torch.full((B,), opt.damping, dtype=x.dtype, device=x.device)
+    trial_x, trial_L = [x.clone()], [best_L.clone()]
+    if callback is not None:
+        callback(0, _result(best_x, best_r, best_J, best_L, trial_x, trial_L, mu))
+    for it in range(1, opt.iterations):
+        with torch.no_grad():
+            X = torch.stack(
+                [_step(best_x, best_r, best_J, mu * mult[k], lam, lo, hi) for k in range(K)], 1
+            )  # (B, K, P)
+        r, J = residuals(X.reshape(B * K, P))
+        _check_residuals(r, J, B * K, P, it)
+        with torch.no_grad():
+            r, J = r.reshape(B, K, R), J.reshape(B, K, R, P)
+            L = (r**2).sum(-1) + lam * (X**2).sum(-1)  # (B, K)
+            Lk, k = L.min(dim=1)
+            i = torch.arange(B, device=x.device)
+            accept = Lk < best_L
+            best_x = torch.where(accept[:, None], X[i, k], best_x)
+            best_r = torch.where(accept[:, None], r[i, k], best_r)
+            best_J = torch.where(accept[:, None, None], J[i, k], best_J)
+            best_L = torch.where(accept, Lk, best_L)
+            mu = torch.where(accept, mu * mult[k] / opt.decrease, mu * mult.max() * opt.increase)
+            trial_x.append(X[i, k].clone())
+            trial_L.append(Lk.clone())
         if callback is not None:
             callback(it, _result(best_x, best_r, best_J, best_L, trial_x, trial_L, mu))
     return _result(best_x, best_r, best_J, best_L, trial_x, trial_L, mu)

@@ -214,3 +214,22 @@ def test_a_file_that_is_not_a_library_is_refused(tmp_path):
     torch.save(data, tmp_path / "y.pt")
     with pytest.raises(ValueError, match="corrupt"):
         InitialStateLibrary.load(tmp_path / "y.pt")
+
+
+def test_local_keeps_the_fold_of_the_best_entry():
+    """Two folds of the map end near the target; averaging them lands between the folds."""
+    lat = _latent()
+    fold_a = _affine_library(lat, n=300, seed=2)
+    g = torch.Generator().manual_seed(3)
+    w_b = 4 * torch.rand(300, 2, generator=g, dtype=torch.float64) + 6  # far in the latent plane
+    pos_b = P0 + (w_b - 8) @ A.T + 1e-4  # ends at nearly the same points as fold a
+    lib = fold_a.extend(w_b, pos_b, torch.zeros(300, 2), "sweep")
+    w_true = torch.tensor([[0.3, -0.2]], dtype=torch.float64)
+    target = P0 + w_true @ A.T
+    mixed = lib.predict(target, "affine", k=8)
+    local = lib.predict(target, "affine", k=8, local=3.0)
+    assert float((mixed.mu0 - w_true).norm()) > 1.0  # an average of the two folds
+    torch.testing.assert_close(local.mu0, w_true, rtol=0, atol=1e-9)
+    assert lib.spacing() > 0
+    with pytest.raises(ValueError, match="local"):
+        lib.predict(target, "affine", local=0.0)

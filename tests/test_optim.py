@@ -75,6 +75,27 @@ def test_rosenbrock_valley_is_solved_and_only_improvements_are_kept():
     assert res.trial_x.shape == (60, 2, 2) and torch.equal(res.trial_x[0], x0)
 
 
+@pytest.mark.parametrize("trials", [(1.0, 10.0), (0.1, 1.0, 10.0)])
+def test_damping_trials_side_by_side_solve_rosenbrock(trials):
+    calls = []
+
+    def fn(x):
+        calls.append(x.shape[0])
+        x1, x2 = x[:, 0], x[:, 1]
+        r = torch.stack([10 * (x2 - x1**2), 1 - x1], -1)
+        J = torch.zeros(x.shape[0], 2, 2, dtype=x.dtype)
+        J[:, 0, 0], J[:, 0, 1], J[:, 1, 0] = -20 * x1, 10.0, -1.0
+        return r, J
+
+    x0 = torch.tensor([[-1.2, 1.0], [2.0, -1.0]], dtype=torch.float64)
+    res = levenberg_marquardt(fn, x0, LevenbergMarquardt(iterations=40, trials=trials))
+    torch.testing.assert_close(res.x, torch.ones(2, 2, dtype=torch.float64), atol=1e-8, rtol=0)
+    assert calls == [2] + [2 * len(trials)] * 39  # one call per iteration, every trial in it
+    assert bool((res.trial_loss[1:] >= res.loss).all())
+    with pytest.raises(ValueError, match="trials"):
+        LevenbergMarquardt(trials=())
+
+
 def test_the_box_holds_every_trial_point():
     A = torch.eye(2, dtype=torch.float64).expand(1, 2, 2)
     b = torch.tensor([[3.0, -3.0]], dtype=torch.float64)

@@ -98,8 +98,9 @@ class GeneralizationSettings:
                 raise ValueError(f"circle radii must be in (0, 0.14) m, got {r!r}")
         if not isinstance(self.search, SearchSettings):
             raise ValueError(f"search must be a SearchSettings, got {type(self.search).__name__}")
-        if not self.latent_dims or any(not 1 <= r <= 7 for r in self.latent_dims):
-            raise ValueError(f"latent_dims must be in 1..7, got {self.latent_dims!r}")
+        if any(isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= 7
+               for r in self.latent_dims):  # fmt: skip
+            raise ValueError(f"latent_dims must be integers in 1..7, got {self.latent_dims!r}")
         if list(self.growth) != sorted(set(self.growth)) or any(g < 1 for g in self.growth):
             raise ValueError(f"growth must be increasing positive sizes, got {self.growth!r}")
         if self.batch_rows is not None:
@@ -142,7 +143,12 @@ def _seed_study(ctx: Context, seed: int, first: bool) -> dict:
     task = base.setup.task
     T = _positions(task, uniform_in_circle(s.new_targets, 0.14, TARGET_SAMPLE_SEED))
     H = _positions(task, uniform_in_circle(s.new_targets, 0.14, s.heldout_target_seed))
-    G = _positions(task, uniform_in_circle(max(s.growth), 0.14, s.growth_target_seed))
+    n_grow = max(s.growth, default=0)
+    G = (
+        _positions(task, uniform_in_circle(n_grow, 0.14, s.growth_target_seed))
+        if n_grow
+        else torch.zeros(0, 2, dtype=torch.float64)
+    )
     sets = {"tuned": T, "heldout": H}
     d = s.search  # the defaults
     rho_d = d.latent_dim
@@ -305,10 +311,10 @@ def _seed_figures(ctx: Context, seed: int, figs: dict, study: dict) -> None:
             )  # fmt: skip
             continue
         with torch.no_grad(), setup.arm.eager():
-            reach = setup.reacher.reach(lat.decode(w.to(dtype)))
+            reach = setup.reacher.reach(lat.decode(w.to(dtype)).to(setup.net.J_p.device))
         what = "the paper's pipeline" if label == "paper" else "the defaults"
         plot_reaches(
-            reach.trajectory.hand_position_m.to(torch.float64).numpy(),
+            reach.trajectory.hand_position_m.to(torch.float64).cpu().numpy(),
             targets.numpy(),
             start,
             [""] * targets.shape[0],
@@ -398,6 +404,8 @@ def _figures(ctx: Context, per_seed: dict) -> None:
         title="zero-shot (no search), 40 new targets",
     )  # fmt: skip
     rhos = list(ctx.settings.generalization.latent_dims)
+    if not rhos:
+        return
     plot_error_vs_latent_dim(
         rhos,
         {m: [[x[f"rho/{m}/{r}"]["mean_error_mm"] for r in rhos] for x in S]
@@ -462,6 +470,7 @@ def _results(per_seed: dict, ctx: Context) -> dict:
     rhos = list(s.latent_dims)
     res["rho"] = {
         "rho": rhos,
+        "budget": s.budget_rollouts,
         **{
             m: [
                 [per_seed[k]["searches"][f"rho/{m}/{r}"]["mean_error_mm"] for r in rhos]
@@ -561,11 +570,12 @@ def rows(r: dict, ctx: Context) -> list[Row]:
         meets=None,
     ))  # fmt: skip
     rho = G["rho"]
-    cm, gd = np.mean(rho["cmaes"], axis=0), np.mean(rho["gradient"], axis=0)
-    best = int(np.argmin(gd))
-    out.append(Row(
+    if rho["rho"]:
+        cm, gd = np.mean(rho["cmaes"], axis=0), np.mean(rho["gradient"], axis=0)
+        best = int(np.argmin(gd))
+    out += [] if not rho["rho"] else [Row(
         experiment="Latent dimension rho "
-        f"{rho['rho'][0]}-{rho['rho'][-1]}, about 100 rollouts per target",
+        f"{rho['rho'][0]}-{rho['rho'][-1]}, {rho['budget']} rollouts per target",
         paper="rho = 2 sufficient",
         measured="CMA-ES " + ", ".join(f"{r}: {e:.2f}" for r, e in zip(rho["rho"], cm, strict=True))
         + "; gradient " + ", ".join(f"{r}: {e:.2f}" for r, e in zip(rho["rho"], gd, strict=True))
@@ -573,7 +583,7 @@ def rows(r: dict, ctx: Context) -> list[Row]:
         f"{_seeds_txt([row[best] for row in rho['gradient']])})",
         setting=f"training seeds {seeds}; mean over seeds; library start",
         meets=None,
-    ))  # fmt: skip
+    )]  # fmt: skip
     for b, label in BASES:
         v = G["fig11_library"][b]
         out.append(Row(

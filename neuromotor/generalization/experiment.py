@@ -90,7 +90,13 @@ class SearchSettings:
         sweep_axes: latent axes the sweep spans (the first ones; at most rho).
         prediction: how the library predicts mu^0 (`library.PREDICTIONS`).
         neighbours: library entries per prediction, k.
+        local: the prediction uses only entries within this many sweep spacings of the best entry
+            in the latent space (one fold of the map to endpoints); None: no such filter.
         jacobian: the gradient search's Jacobian (`problem.JACOBIANS`).
+        fd_step: the gradient search's finite-difference shift, relative to the learned
+            coordinates' spread per axis.
+        lm_trials: damping multipliers the gradient search tries side by side per iteration
+            (`GradientSearch.trials`; each costs 1 + rho rollouts per target and iteration).
         grow: add every solved target to the library (and save it when a path is given).
     """
 
@@ -104,12 +110,15 @@ class SearchSettings:
     search_margin: float | None = 0.25
     basis: str = "all"
     seed: int = 0
-    sweep: int = 400
+    sweep: int = 900
     sweep_kind: str = "sobol"
     sweep_axes: int = 2
     prediction: str = "affine"
-    neighbours: int = 8
+    neighbours: int = 4
+    local: float | None = 2.0
     jacobian: str = "finite-difference"
+    fd_step: float = 1e-2
+    lm_trials: tuple[float, ...] = (1.0,)
     grow: bool = True
 
     def __post_init__(self) -> None:
@@ -147,6 +156,12 @@ class SearchSettings:
             raise ValueError(f"sweep_kind must be 'sobol' or 'grid', got {self.sweep_kind!r}")
         if self.prediction not in PREDICTIONS:
             raise ValueError(f"prediction must be one of {PREDICTIONS}, got {self.prediction!r}")
+        if self.local is not None and (
+            isinstance(self.local, bool)
+            or not (isinstance(self.local, int | float) and math.isfinite(self.local))
+            or self.local <= 0
+        ):
+            raise ValueError(f"local must be None or a number > 0, got {self.local!r}")
         if self.jacobian not in JACOBIANS:
             raise ValueError(f"jacobian must be one of {JACOBIANS}, got {self.jacobian!r}")
         if not isinstance(self.basis, str):
@@ -322,7 +337,9 @@ def open_library(
 def _first_guess(run, settings, targets, library) -> torch.Tensor:
     m = targets.shape[0]
     if settings.init == "library":
-        return library.predict(targets, settings.prediction, settings.neighbours).mu0
+        return library.predict(
+            targets, settings.prediction, settings.neighbours, settings.local
+        ).mu0
     if settings.init == "idw":
         return initial_latent(
             targets, run.basis_targets.to(torch.float64), run.latent.W, NearestFarthest()
@@ -345,7 +362,13 @@ def _method(settings: SearchSettings):
             seed=settings.seed,
         )
     if settings.method == "gradient":
-        return search_method("gradient", iterations=settings.iterations, jacobian=settings.jacobian)
+        return search_method(
+            "gradient",
+            iterations=settings.iterations,
+            jacobian=settings.jacobian,
+            fd_step=settings.fd_step,
+            trials=tuple(settings.lm_trials),
+        )
     return search_method("zero-shot")
 
 

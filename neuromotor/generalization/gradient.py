@@ -43,6 +43,10 @@ class GradientSearch:
         iterations: evaluations of the residuals and their Jacobian per target (>= 1); the
             counterpart of CMA-ES's iterations.
         damping: initial Levenberg-Marquardt damping, relative to ``trace(J^T J) / 4``.
+        increase: factor on the damping after a rejected step (> 1).
+        decrease: divisor of the damping after an accepted step (> 1).
+        trials: damping multipliers tried side by side per iteration (`optim.LevenbergMarquardt`);
+            each costs one more point and its Jacobian per target and iteration.
         jacobian: ``"finite-difference"`` or ``"forward"`` (`problem.JACOBIANS`).
         fd_step: finite-difference shift per axis, relative to the search scale (the learned
             coordinates' spread).
@@ -50,11 +54,14 @@ class GradientSearch:
 
     iterations: int = 10
     damping: float = 1e-2
+    increase: float = 4.0
+    decrease: float = 3.0
+    trials: tuple[float, ...] = (1.0,)
     jacobian: str = "finite-difference"
     fd_step: float = 1e-3
 
     def __post_init__(self) -> None:
-        LevenbergMarquardt(iterations=self.iterations, damping=self.damping)  # validates
+        self._lm()  # validates
         if self.jacobian not in JACOBIANS:
             raise ValueError(f"jacobian must be one of {JACOBIANS}, got {self.jacobian!r}")
         if not (
@@ -63,6 +70,11 @@ class GradientSearch:
             and math.isfinite(self.fd_step)
         ):
             raise ValueError(f"fd_step must be a number in (0, 1), got {self.fd_step!r}")
+
+    def _lm(self) -> LevenbergMarquardt:
+        return LevenbergMarquardt(
+            self.iterations, self.damping, self.increase, self.decrease, tuple(self.trials)
+        )
 
     def run(
         self,
@@ -96,14 +108,13 @@ class GradientSearch:
         stds = _check_scale(scale, rho)
         box = None if bounds is None else _check_bounds(bounds, mu0)
         step = self.fd_step * stds
-        index = torch.arange(m)
         upper = None if box is None else box[1]
 
         def residuals(x):
+            index = torch.arange(m).repeat_interleave(x.shape[0] // m)
             return problem.residuals_and_jacobian(x, index, self.jacobian, step, upper)
 
-        opt = LevenbergMarquardt(iterations=self.iterations, damping=self.damping)
-        res = levenberg_marquardt(residuals, mu0, opt, bounds=box)
+        res = levenberg_marquardt(residuals, mu0, self._lm(), bounds=box)
         losses = (res.trial_loss * _MM2).unsqueeze(-1)  # (iterations, m, 1), m^2
         return SearchResult(
             w_best=res.x,

@@ -268,13 +268,40 @@ class InitialStateLibrary:
         d2 = torch.cdist(targets, self.hand_pos_m) ** 2
         return self.gamma1 * d2 + self.gamma2_s2 * (self.hand_vel_mps**2).sum(-1)[None, :]
 
-    def predict(self, targets: torch.Tensor, method: str = "affine", k: int = 8) -> Prediction:
+    def spacing(self) -> float:
+        """Median distance from a sweep entry to its nearest neighbour, in scaled coordinates.
+
+        Coordinates are divided by the latent space's learned spread per axis (floored at 1e-3 of
+        the widest), so the spacing is comparable across axes. 0 without sweep entries.
+        """
+        W = self._scaled(self.w[self.source == SOURCES.index("sweep")])
+        if W.shape[0] < 2:
+            return 0.0
+        d = torch.cdist(W, W)
+        d.fill_diagonal_(math.inf)
+        return float(d.min(dim=1).values.median())
+
+    def _scaled(self, w: torch.Tensor) -> torch.Tensor:
+        std = self.latent.coordinate_std.to(torch.float64)
+        return w / std.clamp_min(1e-3 * float(std.max()))
+
+    def predict(
+        self,
+        targets: torch.Tensor,
+        method: str = "affine",
+        k: int = 8,
+        local: float | None = None,
+    ) -> Prediction:
         """First guesses mu^0 for new targets (see the module docstring for the methods).
 
         Args:
             targets: (m, 2) new targets, m.
             method: one of `PREDICTIONS`.
             k: entries combined per target (>= 1; at most the library's size).
+            local: keep only entries within ``local`` sweep spacings (`spacing`) of the best
+                entry in the latent space, so that entries of other folds of the map from latent
+                coordinates to endpoints (which end near the target too) are not averaged in;
+                the k best of the 4k best entries that pass are used. None: no such filter.
 
         Returns:
             The `Prediction`.
@@ -283,6 +310,10 @@ class InitialStateLibrary:
             raise ValueError(f"prediction must be one of {PREDICTIONS}, got {method!r}")
         if isinstance(k, bool) or not isinstance(k, int) or k < 1:
             raise ValueError(f"k (entries per prediction) must be an integer >= 1, got {k!r}")
+        if local is not None and not (
+            isinstance(local, int | float) and math.isfinite(local) and local > 0
+        ):
+            raise ValueError(f"local must be None or a number > 0 (sweep spacings), got {local!r}")
         if self.size == 0:
             raise ValueError("the library is empty: it has no entries to predict from")
         targets = torch.as_tensor(targets, dtype=torch.float64)
@@ -290,14 +321,26 @@ class InitialStateLibrary:
             raise ValueError(f"targets must have shape (m, 2), got {tuple(targets.shape)}")
         k = min(k, self.size)
         s = self.scores(targets)
-        s_k, nb = torch.topk(s, k, dim=1, largest=False)  # (m, k), best first
+        if local is not None and self.spacing() > 0:
+            K = min(4 * k, self.size)
+            s_K, nb_K = torch.topk(s, K, dim=1, largest=False)
+            z = self._scaled(self.w[nb_K])  # (m, K, rho)
+            far = (z - z[:, :1]).norm(dim=-1) > local * self.spacing()
+            s_K = torch.where(far, math.inf, s_K)
+            s_k, order = torch.topk(s_K, k, dim=1, largest=False)
+            nb = nb_K.gather(1, order)
+            valid = torch.isfinite(s_k)
+        else:
+            s_k, nb = torch.topk(s, k, dim=1, largest=False)  # (m, k), best first
+            valid = torch.ones_like(s_k, dtype=torch.bool)
+        s_k = torch.where(valid, s_k, s_k[:, :1])
         w_k = self.w[nb]  # (m, k, rho)
         tiny = 1e-18  # m^2: an entry on the target at rest (the d -> 0 limit of eq. 23)
-        idw_weights = 1.0 / s_k.clamp_min(tiny).sqrt()
+        idw_weights = torch.where(valid, 1.0 / s_k.clamp_min(tiny).sqrt(), 0.0)
         idw = (idw_weights[..., None] * w_k).sum(1) / idw_weights.sum(1, keepdim=True)
         if method == "idw":
             return Prediction(idw, nb, torch.zeros(len(targets), dtype=torch.bool))
-        weight = 1.0 / s_k.clamp_min(tiny)
+        weight = torch.where(valid, 1.0 / s_k.clamp_min(tiny), 0.0)
         weight = weight / weight.max(dim=1, keepdim=True).values  # (m, k), best = 1
         if method == "affine":
             X = torch.cat(
@@ -325,7 +368,7 @@ class InitialStateLibrary:
         c, A = coef[:, 0], coef[:, 1:].transpose(1, 2)  # (m, 4), (m, 4, rho)
         dw = torch.linalg.lstsq(A, -c.unsqueeze(-1)).solution.squeeze(-1)
         # stay within the neighbourhood the model was fitted on
-        reach = (w_k - w_c[:, None]).norm(dim=-1).max(dim=1).values
+        reach = torch.where(weight > 0, (w_k - w_c[:, None]).norm(dim=-1), 0.0).max(dim=1).values
         norm = dw.norm(dim=-1).clamp_min(1e-300)
         dw = dw * torch.clamp(reach / norm, max=1.0)[:, None]
         return w_c + dw, ok

@@ -224,8 +224,11 @@ def run_prepared(preps: list[PreparedSearch], batch_rows: int | None = None) -> 
 
 def budget_iterations(settings: SearchSettings, budget: float, share: float) -> int:
     """Iterations of ``settings.method`` that fit ``budget`` rollout-equivalents per target once
-    the library's share is paid (CMA-ES: lambda per iteration; gradient: 1 + rho)."""
-    per_it = settings.popsize if settings.method == "cmaes" else 1 + settings.latent_dim
+    the library's share is paid (CMA-ES: lambda per iteration; gradient: 1 + rho per trial)."""
+    if settings.method == "cmaes":
+        per_it = settings.popsize
+    else:
+        per_it = len(settings.lm_trials) * (1 + settings.latent_dim)
     return max(1, math.floor((budget - share) / per_it))
 
 
