@@ -146,9 +146,11 @@ def main(argv=None) -> dict:
         rec = {"rollout_s": t_roll, "finite_difference_s": t_fd, "fd_ratio": t_fd / t_roll}
         if not args.skip_forward:
             t_fw = timed(lambda: prob.residuals_and_jacobian(W, idx, "forward"), reps=1)  # noqa: B023
-            rec |= {"forward_s": t_fw, "forward_ratio": t_fw / t_roll}
-            # one tangent copy of one row against one plain row
-            rec["forward_cost_per_tangent"] = t_fw / t_roll / rho
+            # the same rows (one copy per tangent) rolled out plainly
+            t_rows = timed(lambda: prob.outcome(W.repeat(rho, 1), idx.repeat(rho)))  # noqa: B023
+            rec |= {"forward_s": t_fw, "forward_ratio": t_fw / t_roll, "plain_rows_s": t_rows}
+            # a tangent-carrying row against a plain row: problem.FORWARD_MODE_COST
+            rec["forward_cost_per_tangent"] = t_fw / t_rows
         out["jacobian"][rho] = rec
         print(f"jacobian rho={rho}: " + ", ".join(f"{k} {v:.3f}" for k, v in rec.items()),
               flush=True)  # fmt: skip

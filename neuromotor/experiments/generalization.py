@@ -464,6 +464,10 @@ def _results(per_seed: dict, ctx: Context) -> dict:
             "gradient_5_gap_mm": [c[k5] - o for c, o in zip(lm_curves, opt, strict=True)],
         }
     res["growth"] = {k: per_seed[k]["growth"] for k in seeds}
+    res["default_from_grown"] = {
+        name: [per_seed[k]["growth"]["search_from_grown"][name]["mean_error_mm"] for k in seeds]
+        for name in ("tuned", "heldout")
+    }
     res["zero_shot_sweep_mm"] = {
         name: [per_seed[k]["growth"][name][1] for k in seeds] for name in ("tuned", "heldout")
     }
@@ -567,6 +571,16 @@ def rows(r: dict, ctx: Context) -> list[Row]:
         + f" (after the sweep, per seed {_seeds_txt(G['zero_shot_sweep_mm']['tuned'])}; held-out "
         f"{_seeds_txt(G['zero_shot_sweep_mm']['heldout'])})",
         setting=f"training seeds {seeds}; mean over seeds",
+        meets=None,
+    ))  # fmt: skip
+    grown = G["default_from_grown"]
+    n_solved = stages[-1].split()[1] if len(stages) > 2 else "0"
+    out.append(Row(
+        experiment=f"Defaults from a library grown by {n_solved} solved targets",
+        paper="-",
+        measured=f"{np.mean(grown['tuned']):.2f} mm (per seed {_seeds_txt(grown['tuned'])}); "
+        f"held-out {np.mean(grown['heldout']):.2f} mm (per seed {_seeds_txt(grown['heldout'])})",
+        setting=f"training seeds {seeds}; the library holds the solved targets' reaches",
         meets=None,
     ))  # fmt: skip
     rho = G["rho"]

@@ -165,7 +165,8 @@ def zero_shot_growth(
 
     Returns:
         ``{"stages": [label...], "library_size": [...], "<set>": [mean error mm...],
-        "<set>_median": [...], "solve_mean_error_mm": [...]}``.
+        "<set>_median": [...], "solve_mean_error_mm": [...], "search_from_grown": {"<set>":
+        summary of ``settings``'s search on the set from the grown library}}``.
     """
     lib = library_for(run, settings, batch_rows)[0] if library is None else library
     zs = dataclasses.replace(settings, method="zero-shot", init="library")
@@ -196,6 +197,11 @@ def zero_shot_growth(
         out["solve_mean_error_mm"].append(s["mean_error_mm"])
         done = size
         measure(f"+ {size} solved", lib)
+    # the search itself from the grown library
+    out["search_from_grown"] = {}
+    for name, t in eval_targets.items():
+        s = search_summary(run, settings, t, lib, batch_rows=batch_rows)
+        out["search_from_grown"][name] = public(s)
     return out
 
 
