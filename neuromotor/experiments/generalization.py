@@ -301,7 +301,7 @@ def _seed_figures(ctx: Context, seed: int, figs: dict, study: dict) -> None:
         lat = run_.latent.to(dtype)
         name = "paper/circles" if label == "circles" else f"{label}/tuned"
         summ = study["searches"][name]
-        targets = torch.tensor([t for t in _targets_of(ctx, name, setup.task)], dtype=torch.float64)
+        targets = _targets_of(ctx, name, setup.task)
         start = setup.task.start_hand(dtype=torch.float64).numpy()
         if label == "circles":
             radius = (targets - torch.as_tensor(start)).norm(dim=-1)
