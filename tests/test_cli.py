@@ -14,6 +14,7 @@ import json
 import shutil
 
 import pytest
+import torch
 
 from neuromotor import pretrained
 from neuromotor.cli import main
@@ -263,7 +264,15 @@ def test_exec_floor_tiny_run(tmp_path, capsys, short_floor):
     args = ["exec-floor", "--seed", "2", "--iterations", "1", "--starts", "2", "--out", out]
     rc, captured = _call(args, capsys)
     assert rc == 0, captured.err
-    assert short_floor == [{"seed": 2, "init_name": "default", "iterations": 1, "starts": 2}]
+    assert short_floor == [
+        {
+            "seed": 2,
+            "init_name": "default",
+            "iterations": 1,
+            "starts": 2,
+            "device": torch.device("cpu"),
+        }
+    ]
     data = json.loads(out.read_text())
     assert data["seed"] == 2 and data["init"] == "default" and data["iterations"] == 1
     assert f"wrote {out}: init=default seed=2 mean floor {data['mean_error_mm']:.4f} mm" in (
@@ -335,7 +344,11 @@ def test_fault_tolerance_tiny_run(tmp_path, capsys, small_fault_tolerance, grami
     rc, captured = _call(args, capsys)
     assert rc == 0, captured.err
     assert small_fault_tolerance == [
-        {"horizon_s": None if horizon is None else float(horizon), "gramian": gramian}
+        {
+            "horizon_s": None if horizon is None else float(horizon),
+            "gramian": gramian,
+            "device": torch.device("cpu"),
+        }
     ]
     result = json.loads((out / "results.json").read_text())
     assert (
