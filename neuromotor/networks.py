@@ -77,6 +77,10 @@ def _check_positive(name: str, v: float) -> None:
 class PreparationInit:
     """Initialization of the preparation network (Table I).
 
+    The field defaults are Table I as written (``table1()``); the library's default is
+    ``default()`` (Table I with ``b_p ~ U(-0.1, 0.1)``), which ``PreparationRNN()`` and
+    ``OneRNN()`` take when no initialization is given, as training does.
+
     Attributes:
         p0: probability that an element of ``B_p``, ``J_p`` or ``b_p`` is set to zero.
         B_p_bound: nonzero ``B_p`` elements ~ U(-B_p_bound, B_p_bound).
@@ -113,6 +117,11 @@ class PreparationInit:
 @dataclass(frozen=True)
 class ExecutionInit:
     """Initialization of the execution network (Table II plus the spectral-radius rescaling).
+
+    The field defaults are Table II's draws with the spectral radius rescaled to 0.95
+    (``table2()``); the library's default is ``default()`` (self-coupled ``J_e`` and a bias that
+    sets the rest point), which ``ExecutionRNN()`` and ``OneRNN()`` take when no initialization
+    is given.
 
     Attributes:
         p0: probability that an element of ``J_e``, ``b_e`` or ``V_e`` is set to zero.
@@ -428,7 +437,9 @@ class PreparationRNN(_PreparationStage, _LeakyRNN):
     ``final_state(u, noise, steps)`` only x_p(t1) (batch, N).
 
     Args:
-        init: initialization distributions (Table I).
+        init: initialization distributions (``PreparationInit.default()`` if None, the one
+            training uses: Table I with ``b_p ~ U(-0.1, 0.1)``; ``PreparationInit.table1()``
+            for Table I as written).
         generator: ``torch.Generator`` or int seed for the initialization.
         n_neurons: N (200).
         input_dim: M, dimension of the input u (2: the normalized target).
@@ -453,7 +464,7 @@ class PreparationRNN(_PreparationStage, _LeakyRNN):
     ) -> None:
         super().__init__(n_neurons, tau_s, dt_s)
         m = _check_count("input_dim", input_dim)
-        self.init = PreparationInit() if init is None else init
+        self.init = PreparationInit.default() if init is None else init
         self.noise_in_drive = bool(noise_in_drive)
         B, J, b = _preparation_weights(self.init, self.n_neurons, m, _as_generator(generator))
         self.J_p = nn.Parameter(J.to(dtype))
@@ -530,8 +541,10 @@ class OneRNN(_PreparationStage, _ExecutionStage, _LeakyRNN):
     ``OneRNN.from_networks`` copies them from an existing pair instead.
 
     Args:
-        prep_init: initialization of ``B_p`` (its ``J_p``/``b_p`` fields are unused).
-        exec_init: initialization of ``J_p``, ``b_p``, ``V_e``.
+        prep_init: initialization of ``B_p`` (its ``J_p``/``b_p`` fields are unused;
+            ``PreparationInit.default()`` if None, whose ``B_p`` draw is Table I's).
+        exec_init: initialization of ``J_p``, ``b_p``, ``V_e`` (``ExecutionInit.default()`` if
+            None; ``ExecutionInit.table2()`` for Table II as written).
         generator: as for ``PreparationRNN``.
         n_neurons: as for ``PreparationRNN``.
         input_dim: as for ``PreparationRNN``.
@@ -559,7 +572,7 @@ class OneRNN(_PreparationStage, _ExecutionStage, _LeakyRNN):
         super().__init__(n_neurons, tau_s, dt_s)
         m = _check_count("input_dim", input_dim)
         d = _check_count("n_outputs", n_outputs)
-        self.prep_init = PreparationInit() if prep_init is None else prep_init
+        self.prep_init = PreparationInit.default() if prep_init is None else prep_init
         self.exec_init = ExecutionInit.default() if exec_init is None else exec_init
         self.noise_in_drive = bool(noise_in_drive)
         gen = _as_generator(generator)

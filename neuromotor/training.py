@@ -80,6 +80,12 @@ for _cls in (
     register(_cls)
 
 
+BPTT_EPISODES = 16_000
+"""Budget of ``TrainingConfig.make("bptt")``, episodes (2 000 updates of the 8 targets)."""
+BPTT_EVAL_EVERY = 80
+"""Episodes between the noise-free evaluations of ``TrainingConfig.make("bptt")`` (10 updates)."""
+
+
 def _int(name: str, v, minimum: int) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {v!r}")
@@ -179,7 +185,8 @@ class TrainingConfig:
         if method == "node-perturbation":
             learner = NodePerturbationConfig.default()
         elif method == "bptt":
-            learner = BPTTConfig()
+            learner = BPTTConfig.default()
+            changes = {"episodes": BPTT_EPISODES, "eval_every": BPTT_EVAL_EVERY, **changes}
         else:
             raise ValueError(f"method must be 'node-perturbation' or 'bptt', got {method!r}")
         return cls(learner=changes.pop("learner", learner), network=network, **changes)
@@ -493,8 +500,10 @@ def train(
             if finished or loop["stopped_early"]:
                 break
             t0 = time.perf_counter()
+            before = (loop["episodes"], wall0 + t0 - session_start, loop["train_time_s"])
             out = learner.step(loop["episodes"] / config.episodes)
             loop["train_time_s"] += time.perf_counter() - t0
+            _record_update(loop, out, before)
             loop["episodes"] += out["episodes"]
             loop["updates"] += 1
             loop["train_curve"].append([loop["episodes"], out["loss"]])
@@ -527,6 +536,34 @@ def train(
     return metrics
 
 
+THRESHOLDS_MM = (10.0, 3.0, 1.0)
+"""Error levels whose first crossing is recorded (``first_episode_below_mm``), mm."""
+
+
+def _record_update(loop: dict, out: dict, before: tuple[int, float, float]) -> None:
+    """Keep the learner's own noise-free errors of the weights it was given (every update).
+
+    BPTT's rollouts and node perturbation's noise-free baseline rollouts are noise-free reaches
+    of the weights before the update, so they time the first crossing of each error level to
+    one update, at no extra cost (``first_update_below_mm``; the evaluations every
+    ``eval_every`` episodes time it to ``eval_every``).
+    """
+    err = out.get("noise_free_error_mm")
+    if err is None:
+        return
+    episode, wall, train_time = before
+    mean = float(err.mean())
+    curve = loop.setdefault("update_curve", [])
+    curve.append(
+        [episode, mean, wall, train_time] + ([out["grad_norm"]] if "grad_norm" in out else [])
+    )
+    first = loop.setdefault("first_update_below_mm", {})
+    for thr in THRESHOLDS_MM:
+        key = f"{thr:g}"
+        if key not in first and mean <= thr:
+            first[key] = {"episode": episode, "wall_time_s": wall, "train_time_s": train_time}
+
+
 def _evaluate_into(loop: dict, s: Setup, config: TrainingConfig, bar) -> None:
     ev = noise_free_evaluation(s)
     entry = {
@@ -541,7 +578,7 @@ def _evaluate_into(loop: dict, s: Setup, config: TrainingConfig, bar) -> None:
         **_norms(s.net),
     }
     loop["eval_curve"].append(entry)
-    for thr in (10.0, 3.0, 1.0):
+    for thr in THRESHOLDS_MM:
         key = f"{thr:g}"
         if key not in loop["first_below_mm"] and ev["mean_error_mm"] <= thr:
             loop["first_below_mm"][key] = loop["episodes"]
@@ -577,6 +614,9 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
         "eval_curve": loop["eval_curve"],
         "train_loss_curve": _thin(loop["train_curve"], 2000),
         "first_episode_below_mm": loop["first_below_mm"],
+        "first_wall_time_below_mm": _first_wall_times(loop),
+        "first_update_below_mm": loop.get("first_update_below_mm", {}),
+        "update_curve": _thin(loop.get("update_curve", []), 4000),
         "stopped_early": loop["stopped_early"],
         "divergence_resets": loop.get("resets", []),
         **_floor(config, s),
@@ -589,6 +629,12 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
             "torch": torch.__version__,
         },
     }
+
+
+def _first_wall_times(loop: dict) -> dict:
+    """Wall time (s) of the evaluation that first found each error level (``first_below_mm``)."""
+    at = {e["episode"]: e["wall_time_s"] for e in loop["eval_curve"]}
+    return {k: at.get(ep) for k, ep in loop["first_below_mm"].items()}
 
 
 def _floor(config: TrainingConfig, s: Setup) -> dict:

@@ -1,4 +1,4 @@
-"""Tests of the BPTT baseline: the step follows the exact gradient, episode accounting, errors."""
+"""Tests of the BPTT baseline: the exact gradient, the step rule's options, accounting, errors."""
 
 from __future__ import annotations
 
@@ -6,7 +6,13 @@ import pytest
 import torch
 
 from neuromotor.learning import BPTT, BPTTConfig
-from neuromotor.networks import ExecutionInit, ExecutionRNN, OneRNN, PreparationRNN
+from neuromotor.networks import (
+    ExecutionInit,
+    ExecutionRNN,
+    OneRNN,
+    PreparationInit,
+    PreparationRNN,
+)
 from neuromotor.plant.arm import Arm
 from neuromotor.rollout import Reacher
 from neuromotor.task import CenterOutTask
@@ -28,7 +34,7 @@ def task64(arm64) -> CenterOutTask:
 
 
 def _setup(task, arm, one_rnn: bool = False):
-    prep = PreparationRNN(generator=0, n_neurons=N, dtype=F64)
+    prep = PreparationRNN(PreparationInit.table1(), generator=0, n_neurons=N, dtype=F64)
     exe = ExecutionRNN(SMALL_EXEC, generator=1, n_neurons=N, dtype=F64)
     net = OneRNN.from_networks(prep, exe) if one_rnn else prep
     return net, Reacher(task, net if one_rnn else exe, arm, execution_steps=E)
@@ -98,8 +104,176 @@ def test_state_round_trip(task64, arm64):
         ({"repeats": 0}, "repeats"),
         ({"repeats": True}, "repeats"),
         ({"max_grad_norm": 0.0}, "max_grad_norm"),
+        ({"schedule": "linear"}, "schedule"),
+        ({"warmup_updates": -1}, "warmup_updates"),
+        ({"J_p_lr_factor": 0.0}, "J_p_lr_factor"),
+        ({"error_reference_mm": -3.0}, "error_reference_mm"),
+        ({"min_factor": 0.0}, "min_factor"),
+        ({"divergence_ratio": 1.0}, "divergence_ratio"),
+        ({"backoff": 1.0}, "backoff"),
+        ({"recovery_updates": 0}, "recovery_updates"),
     ],
 )
 def test_bad_config_raises(kwargs, match):
     with pytest.raises(ValueError, match=match):
         BPTTConfig(**kwargs)
+
+
+# ---------------------------------------------------------------------- the exact gradient
+def test_gradient_of_the_whole_rollout_matches_central_differences(task64, arm64):
+    """Autograd through preparation, execution and the plant = finite differences (float64)."""
+    net, reacher = _setup(task64, arm64)
+    targets = task64.targets(dtype=F64)[[1, 6]]
+    params = {"J_p": net.J_p, "B_p": net.B_p, "b_p": net.b_p}
+
+    def mean_loss() -> torch.Tensor:
+        return reacher.loss_from_inputs(net, targets)[0].mean()
+
+    grads = dict(zip(params, torch.autograd.grad(mean_loss(), list(params.values())), strict=True))
+    h = 1e-6
+    for name, p in params.items():
+        g = grads[name].flatten()
+        # the two largest components and one of median size among the nonzero ones
+        nz = torch.nonzero(g).flatten()
+        order = nz[torch.argsort(g[nz].abs(), descending=True)]
+        for i in (order[0], order[1], order[len(order) // 2]):
+            i = int(i)
+            with torch.no_grad():
+                w = p.view(-1)
+                w0 = float(w[i])
+                w[i] = w0 + h
+                up = float(mean_loss())
+                w[i] = w0 - h
+                down = float(mean_loss())
+                w[i] = w0
+            fd = (up - down) / (2 * h)
+            assert fd == pytest.approx(float(g[i]), rel=1e-5, abs=1e-9 * float(g.abs().max())), (
+                name,
+                i,
+            )
+
+
+# ---------------------------------------------------------------------- the step's options
+def test_clipping_rescales_the_gradient_to_the_maximum_norm(task64, arm64):
+    net, reacher = _setup(task64, arm64)
+    targets = task64.targets(dtype=F64)[[0, 4]]
+    raw = torch.autograd.grad(
+        reacher.loss_from_inputs(net, targets)[0].mean(), [net.J_p, net.B_p, net.b_p]
+    )
+    norm = float(torch.sqrt(sum((g**2).sum() for g in raw)))
+    c = BPTTConfig(lr=1e-6, max_grad_norm=0.25 * norm, beta2=0.999)
+    learner = BPTT(c, net, reacher, targets)
+    out = learner.step(0.0)
+    assert out["grad_norm"] == pytest.approx(norm, rel=1e-10)  # reported before clipping
+    for p, g in zip(learner.params, raw, strict=True):
+        # what Adam saw: the same direction at a quarter of the norm, and so its second moment
+        torch.testing.assert_close(p.grad, 0.25 * g, rtol=1e-10, atol=0)
+        v = learner.optimizer.state[p]["exp_avg_sq"]
+        torch.testing.assert_close(v, (1 - c.beta2) * (0.25 * g) ** 2, rtol=1e-10, atol=0)
+    # a maximum above the norm leaves the gradient alone
+    net2, reacher2 = _setup(task64, arm64)
+    learner2 = BPTT(BPTTConfig(lr=1e-6, max_grad_norm=2 * norm), net2, reacher2, targets)
+    learner2.step(0.0)
+    for p, g in zip(learner2.params, raw, strict=True):
+        torch.testing.assert_close(p.grad, g, rtol=1e-10, atol=0)
+
+
+@pytest.mark.parametrize(
+    "config, progress, update, expected",
+    [
+        (BPTTConfig(lr=1e-2), 0.7, 0, 1e-2),
+        (BPTTConfig(lr=1e-2, lr_final=1e-4), 0.0, 0, 1e-2),
+        (BPTTConfig(lr=1e-2, lr_final=1e-4), 0.5, 0, 1e-3),
+        (BPTTConfig(lr=1e-2, lr_final=1e-4), 1.0, 0, 1e-4),
+        (BPTTConfig(lr=1e-2, lr_final=1e-4), 1.5, 0, 1e-4),  # clamped to the budget
+        (BPTTConfig(lr=1e-2, lr_final=1e-4, schedule="cosine"), 0.5, 0, 0.5 * (1e-2 + 1e-4)),
+        (BPTTConfig(lr=1e-2, lr_final=0.0 + 1e-4, schedule="cosine"), 1.0, 0, 1e-4),
+        (BPTTConfig(lr=1e-2, warmup_updates=4), 0.0, 0, 0.25e-2),
+        (BPTTConfig(lr=1e-2, warmup_updates=4), 0.0, 3, 1e-2),
+        (BPTTConfig(lr=1e-2, warmup_updates=4), 0.0, 10, 1e-2),
+    ],
+)
+def test_step_size_schedule(config, progress, update, expected):
+    assert config.lr_at(progress, update) == pytest.approx(expected, rel=1e-12)
+
+
+def test_the_step_follows_the_schedule_and_the_error(task64, arm64):
+    """Adam's first step moves every coordinate by the step size: it is the step used."""
+    targets = task64.targets(dtype=F64)[[2, 5]]
+    cases = [
+        (BPTTConfig(lr=1e-5, lr_final=1e-7, eps=1e-30), 0.5, 1e-6),
+        (BPTTConfig(lr=1e-5, lr_final=1e-7, eps=1e-30, schedule="cosine"), 1.0, 1e-7),
+        (BPTTConfig(lr=1e-5, eps=1e-30, J_p_lr_factor=0.1), 0.0, 1e-5),
+    ]
+    for config, progress, lr in cases:
+        net, reacher = _setup(task64, arm64)
+        before = [p.detach().clone() for p in (net.J_p, net.B_p, net.b_p)]
+        out = BPTT(config, net, reacher, targets).step(progress)
+        assert out["lr"] == pytest.approx(lr, rel=1e-12)
+        for name, p, b in zip(
+            ("J_p", "B_p", "b_p"), (net.J_p, net.B_p, net.b_p), before, strict=True
+        ):
+            d = (p - b).detach().abs()
+            factor = config.J_p_lr_factor if name == "J_p" else 1.0
+            assert float(d.max()) == pytest.approx(lr * factor, rel=1e-6)
+    # the error-scaled step: lr * clip(err / reference, min_factor, 1)
+    net, reacher = _setup(task64, arm64)
+    with torch.no_grad():
+        err = float(reacher.final_error_mm(net.final_state(task64.input(targets)), targets).mean())
+    ref = 4.0 * err
+    out = BPTT(BPTTConfig(lr=1e-5, error_reference_mm=ref), net, reacher, targets).step(0.0)
+    assert out["lr"] == pytest.approx(1e-5 * err / ref, rel=1e-9)
+    net, reacher = _setup(task64, arm64)
+    c = BPTTConfig(lr=1e-5, error_reference_mm=1e3 * err, min_factor=0.05)
+    assert BPTT(c, net, reacher, targets).step(0.0)["lr"] == pytest.approx(5e-7, rel=1e-12)
+
+
+def test_divergence_guard_returns_to_the_best_weights(task64, arm64):
+    net, reacher = _setup(task64, arm64)
+    targets = task64.targets(dtype=F64)[[0, 3]]
+
+    def error() -> float:
+        with torch.no_grad():
+            x0 = net.final_state(task64.input(targets))
+            return float(reacher.final_error_mm(x0, targets).mean())
+
+    err0 = error()
+    with torch.no_grad():  # a step that overshot: the reaches end farther away
+        net.b_p.sub_(6.0)
+        err1 = error()
+        net.b_p.add_(6.0)
+    assert err1 > 1.02 * err0
+    ratio = 0.5 * (1 + err1 / err0)  # between the two
+    config = BPTTConfig(lr=1e-6, divergence_ratio=ratio, backoff=0.5)
+    learner = BPTT(config, net, reacher, targets)
+    first = learner.step(0.0)  # the initial weights are the best so far
+    assert not first["reset"]
+    best = [b.clone() for b in learner.best["params"]]
+    with torch.no_grad():
+        net.b_p.sub_(6.0)
+    out = learner.step(0.1)
+    assert out["reset"] and out["step_norm"] == 0.0 and learner.resets == 1
+    assert float(out["noise_free_error_mm"].mean()) == pytest.approx(err1, rel=1e-3)
+    for p, b in zip(learner.params, best, strict=True):
+        assert torch.equal(p.detach(), b)
+    assert learner.backoff_scale == 0.5 and learner.optimizer.state == {}
+    after = learner.step(0.2)  # from the best weights again, at half the step
+    assert not after["reset"]
+    assert after["lr"] == pytest.approx(1e-6 * 0.5 * 2 ** (1 / 50), rel=1e-12)
+    # the guard's state survives a checkpoint
+    state = learner.state_dict()
+    net_b, reacher_b = _setup(task64, arm64)
+    other = BPTT(learner.config, net_b, reacher_b, targets)
+    other.load_state_dict(state)
+    assert other.resets == 1 and other.backoff_scale == learner.backoff_scale
+    assert all(
+        torch.equal(a, b) for a, b in zip(other.best["params"], learner.best["params"], strict=True)
+    )
+
+
+def test_untuned_and_default_configurations():
+    assert BPTTConfig.untuned() == BPTTConfig()  # the bare constructor is the plain step
+    plain = BPTTConfig.untuned()
+    assert plain.lr == 3e-3 and plain.lr_final is None and plain.max_grad_norm is None
+    assert plain.divergence_ratio is None and plain.error_reference_mm is None
+    assert BPTTConfig.default() != plain

@@ -203,3 +203,134 @@ def test_bad_training_configs_exit_2_before_any_work(tmp_path, capsys, args, mat
 def test_resume_refuses_new_settings(tmp_path, capsys):
     assert main(["train", "--resume", str(tmp_path), "--set", "episodes=5"]) == 2
     assert "drop --set" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- every field
+def _leaf_keys(cls: type, prefix: str = "") -> set[tuple[str, str]]:
+    """(dotted key, owning class) of every settable leaf below ``cls``'s annotated types."""
+    import dataclasses
+    import types
+    import typing
+
+    from neuromotor.config import _hints
+
+    out = set()
+    for f in dataclasses.fields(cls):
+        if not f.metadata.get("config", True):
+            continue
+        key = prefix + f.name
+        tp = _hints(cls)[f.name]
+        members = (
+            typing.get_args(tp)
+            if typing.get_origin(tp) in (typing.Union, types.UnionType)
+            else (tp,)
+        )
+        subs = [m for m in members if dataclasses.is_dataclass(m)]
+        if not subs:
+            out.add((key, cls.__name__))
+        for m in subs:
+            if dataclasses.fields(m):
+                out |= _leaf_keys(m, key + ".")
+    return out
+
+
+def _candidates(value, key: str):
+    """Values to try for a field whose current value is ``value`` (the first valid one wins)."""
+    from neuromotor.learning.bptt import SCHEDULES
+    from neuromotor.plant.kinematics import HandKinematics
+    from neuromotor.training import NETWORKS
+
+    if key.endswith("network"):
+        return [n for n in NETWORKS if n != value]
+    if key.endswith("schedule"):
+        return [s for s in SCHEDULES if s != value]
+    if key.endswith("targets_m"):
+        return [CenterOutTask().bind(HandKinematics()).targets()[:3].tolist()]
+    if isinstance(value, bool):
+        return [not value]
+    if isinstance(value, int):
+        return [value + 2, value + 1, 2 * value, 1]
+    if isinstance(value, float):
+        return [0.5 * value, 1.5 * value, value + 0.1, 0.98 * value]
+    if isinstance(value, tuple | list):
+        return [[v - 0.05 for v in value], [v + 0.05 for v in value]]
+    if value is None:
+        return [0.5, 2.0, 1e-4, 3, 20_000]
+    raise AssertionError(f"no candidates for {key} = {value!r}")
+
+
+def _get(config, key: str):
+    obj = config
+    for part in key.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def test_every_field_of_training_config_is_reachable_by_set(capsys):
+    """Walk the dataclass tree: each leaf, in some learner context, is set by ``--set``.
+
+    Each value goes through the ``--set`` text path (``KEY=JSON``) of ``override``, the task is
+    bound as the CLI binds it, and one ``neuromotor train --show-config`` call per context sets
+    every field that context reached at once.
+    """
+    from neuromotor.plant.kinematics import HandKinematics
+
+    kinematics = HandKinematics()
+    contexts = {
+        "node perturbation": ["learner=NodePerturbationConfig"],
+        "plain step": ["learner.step=PlainStep"],
+        "the paper's rule": [
+            'learner={"type": "NodePerturbationConfig", "sigma": 1.0, "sequential": true, '
+            '"antithetic": false, "baseline": {"type": "RunningBaseline"}, '
+            '"step": {"type": "PlainStep"}, "draws_by_error": false}'
+        ],
+        "bptt": ["learner=BPTTConfig"],
+    }
+    wanted = _leaf_keys(TrainingConfig)
+    reached = set()
+    for base_sets in contexts.values():
+        base = override(TrainingConfig(), base_sets)
+        chosen = {}
+        for key, owner in sorted(wanted - reached):
+            try:
+                current = _get(base, key)
+            except AttributeError:
+                continue  # a field of another choice (e.g. BPTTConfig's under a NP learner)
+            if type(_get(base, key.rpartition(".")[0]) if "." in key else base).__name__ != owner:
+                continue
+            for value in [v for v in _candidates(current, key) if v != current]:
+                try:
+                    c = override(base, [f"{key}={json.dumps(value)}"])
+                    if key.startswith("task."):
+                        c.task.bind(kinematics)  # the workspace checks of the CLI
+                except ValueError:
+                    continue  # refused here (validation, workspace): try the next value
+                got = _get(c, key)
+                if isinstance(value, list):
+                    value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+                assert got == (pytest.approx(value) if isinstance(value, float) else value), key
+                assert got != current, key
+                chosen[key] = value
+                reached.add((key, owner))
+                break
+        # the command line, every chosen value of this context in one call (each alone is valid;
+        # n_targets is left out where targets_m sets the count)
+        sets = [a for s in base_sets for a in ("--set", s)]
+        on_cli = [
+            k
+            for k in chosen
+            if not (k == "task.n_targets" and "task.targets_m" in chosen)
+            and not (k.startswith("learner.") and k.rpartition(".")[2] in _CONFLICTING)
+        ]
+        for key in on_cli:
+            sets += ["--set", f"{key}={json.dumps(chosen[key])}"]
+        resolved = TrainingConfig.from_dict(_show(capsys, *sets))
+        for key in on_cli:
+            want, got = chosen[key], _get(resolved, key)
+            assert got == (pytest.approx(want) if isinstance(want, float) else want), key
+    assert wanted - reached == set()
+    assert len(wanted) > 60  # the tree was walked (TrainingConfig, learners, steps, task, inits)
+
+
+_CONFLICTING = {"sequential", "antithetic", "draws_by_error", "self_coupling", "spectral_radius"}
+"""Fields valid one at a time whose new values may conflict with each other in one call."""

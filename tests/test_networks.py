@@ -31,7 +31,28 @@ def _zero_fraction_ok(t: torch.Tensor, p0: float) -> tuple[float, float]:
 
 @pytest.fixture(scope="module")
 def prep() -> PreparationRNN:
-    return PreparationRNN(generator=123, dtype=torch.float64)
+    """Table I as written (the distribution tests below check its bounds)."""
+    return PreparationRNN(PreparationInit.table1(), generator=123, dtype=torch.float64)
+
+
+def test_bare_constructors_take_the_library_defaults():
+    """``PreparationRNN()``/``ExecutionRNN()``/``OneRNN()`` draw what training draws."""
+    from neuromotor.training import TrainingConfig, build
+
+    p = PreparationRNN(generator=5)
+    assert p.init == PreparationInit.default() != PreparationInit.table1()
+    assert PreparationInit() == PreparationInit.table1()  # field defaults: Table I
+    assert float(p.b_p.detach().abs().max()) <= PreparationInit.default().b_p_bound
+    e = ExecutionRNN(generator=5)
+    assert e.init == ExecutionInit.default() != ExecutionInit.table2()
+    assert ExecutionInit() == ExecutionInit.table2()  # field defaults: Table II (radius 0.95)
+    one = OneRNN(generator=5)
+    assert one.prep_init == PreparationInit.default()
+    assert one.exec_init == ExecutionInit.default()
+    config = TrainingConfig.make(compile_plant=False)
+    assert config.prep_init == p.init and config.exec_init == e.init
+    s = build(config)
+    assert torch.equal(ExecutionRNN(generator=config.seed).J_e, s.exec_net.J_e)
 
 
 @pytest.fixture(scope="module", params=["table2", "default"])

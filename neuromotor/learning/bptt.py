@@ -6,6 +6,31 @@ noise-free, back-propagates the mean loss through the arm, the execution network
 preparation network (``torch.autograd``), and takes one ``torch.optim.Adam`` step on
 ``J_p, B_p, b_p``. For a ``OneRNN`` the gradient also flows through the execution stage, which
 shares ``J_p`` and ``b_p`` (node perturbation sees only the preparation stage).
+
+The gradient runs through 371 steps of recurrent networks (101 preparation steps of a network
+whose Table I recurrence has a spectral radius above 1, then 270 execution steps) and the plant,
+so its norm varies over orders of magnitude from one update to the next, and the loss falls by
+four orders of magnitude over training. The options are the tools a practitioner uses there,
+each off in the plain configuration (``BPTTConfig.untuned()``):
+
+- ``max_grad_norm``: clip the gradient of ``(J_p, B_p, b_p)`` to a maximum norm before Adam sees
+  it, so that a rare spike cannot inflate Adam's second moment (which would freeze the step for
+  about ``1 / (1 - beta2)`` updates) or throw the weights far away;
+- ``lr_final`` and ``schedule``: a step that decays over the budget (geometric or cosine), after
+  an optional linear warm-up over ``warmup_updates`` updates;
+- ``error_reference_mm``: the step multiplied by ``clip(err / error_reference_mm, min_factor, 1)``
+  with ``err`` the mean final error of the update's rollouts, the same error-scaled step as node
+  perturbation's default (``AdamStep``): Adam moves every weight by about the step size whatever
+  the gradient's scale, so without it the step does not shrink as the loss falls;
+- ``J_p_lr_factor``: a smaller step for the recurrent weights (one of them acts on all N rates);
+- ``divergence_ratio``: node perturbation's divergence guard. The rollouts of an update are the
+  noise-free reaches of the current weights, so their mean error is an exact reading: when it
+  exceeds ``divergence_ratio`` times the best seen so far, the weights go back to the best ones,
+  Adam's moments are reset, the update is skipped and the step size is multiplied by
+  ``backoff`` (recovering by ``1 / backoff ** (1 / recovery_updates)`` per later update).
+
+``BPTTConfig.default()`` is the tuned combination (docs/learning.md has the table of what was
+tried).
 """
 
 from __future__ import annotations
@@ -20,43 +45,116 @@ from torch import nn
 from ..rollout import Reacher
 from ._common import learner_inputs
 
-__all__ = ["BPTTConfig", "BPTT"]
+__all__ = ["BPTTConfig", "BPTT", "SCHEDULES"]
+
+SCHEDULES = ("geometric", "cosine")
+"""How the step goes from ``lr`` to ``lr_final`` over the budget."""
+
+
+def _positive(name: str, v) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float) or not (0 < v < math.inf):
+        raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+    return float(v)
 
 
 @dataclass(frozen=True)
 class BPTTConfig:
     """Hyperparameters of the BPTT baseline.
 
+    The bare constructor gives the plain configuration (``untuned()``) with whatever fields are
+    named; ``default()`` is the tuned one that ``neuromotor train --method bptt`` uses.
+
     Attributes:
-        lr: Adam step size at the start.
-        lr_final: step size at the end of the budget (geometric schedule), or None (constant).
-        beta1, beta2, eps: Adam's parameters.
+        lr: Adam step size at the start (after the warm-up), weights being dimensionless.
+        lr_final: step size at the end of the budget, or None (constant).
+        schedule: how the step goes from ``lr`` to ``lr_final`` with the fraction ``p`` of the
+            budget spent: ``"geometric"`` (``lr (lr_final / lr) ** p``) or ``"cosine"``
+            (``lr_final + (lr - lr_final) (1 + cos(pi p)) / 2``).
+        warmup_updates: the step rises linearly from ``lr / warmup_updates`` to ``lr`` over
+            this many updates (0: no warm-up).
+        beta1, beta2, eps: Adam's moment decay rates and denominator floor.
         repeats: copies of each target per update (episodes per update = repeats x n_targets;
             the rollouts are noise-free, so copies only cost time; 1 by default).
-        max_grad_norm: clip the gradient of ``(J_p, B_p, b_p)`` to this norm, or None.
+        max_grad_norm: clip the gradient of ``(J_p, B_p, b_p)`` to this norm (of the gradient
+            of the mean loss, m^2 per unit weight) before Adam's step, or None.
+        J_p_lr_factor: step size of ``J_p`` relative to that of ``B_p`` and ``b_p``.
+        error_reference_mm: error-scaled step: the step size is multiplied by
+            ``clip(err / error_reference_mm, min_factor, 1)``, ``err`` the mean final error of
+            the update's rollouts, mm (None: no scaling).
+        min_factor: lower bound of the error-scaled factor, in (0, 1].
+        divergence_ratio: divergence guard (see the module docstring), > 1, or None.
+        backoff: step-size factor per reset of the guard, in (0, 1).
+        recovery_updates: updates without a reset that undo one back-off.
     """
 
     lr: float = 3e-3
     lr_final: float | None = None
+    schedule: str = "geometric"
+    warmup_updates: int = 0
     beta1: float = 0.9
     beta2: float = 0.999
     eps: float = 1e-8
     repeats: int = 1
     max_grad_norm: float | None = None
+    J_p_lr_factor: float = 1.0
+    error_reference_mm: float | None = None
+    min_factor: float = 0.01
+    divergence_ratio: float | None = None
+    backoff: float = 0.5
+    recovery_updates: int = 50
 
     def __post_init__(self) -> None:
-        for name in ("lr", "eps") + (("lr_final",) if self.lr_final is not None else ()):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not (0 < v < math.inf):
-                raise ValueError(f"{name} must be a positive finite number, got {v!r}")
+        _positive("lr", self.lr)
+        _positive("eps", self.eps)
+        _positive("J_p_lr_factor", self.J_p_lr_factor)
+        for name in ("lr_final", "max_grad_norm", "error_reference_mm"):
+            if getattr(self, name) is not None:
+                _positive(name, getattr(self, name))
+        if self.schedule not in SCHEDULES:
+            raise ValueError(f"schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         for name in ("beta1", "beta2"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not (0.0 <= v < 1.0):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (0.0 <= v < 1.0):
                 raise ValueError(f"{name} must be in [0, 1), got {v!r}")
-        if isinstance(self.repeats, bool) or not isinstance(self.repeats, int) or self.repeats < 1:
-            raise ValueError(f"repeats must be a positive integer, got {self.repeats!r}")
-        if self.max_grad_norm is not None and not (0 < self.max_grad_norm < math.inf):
-            raise ValueError(f"max_grad_norm must be positive, got {self.max_grad_norm!r}")
+        for name, low in (("repeats", 1), ("warmup_updates", 0), ("recovery_updates", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
+        if isinstance(self.min_factor, bool) or not (0 < self.min_factor <= 1):
+            raise ValueError(f"min_factor must be in (0, 1], got {self.min_factor!r}")
+        if self.divergence_ratio is not None and not (
+            _positive("divergence_ratio", self.divergence_ratio) > 1
+        ):
+            raise ValueError(f"divergence_ratio must be > 1 or None, got {self.divergence_ratio!r}")
+        if isinstance(self.backoff, bool) or not (0 < self.backoff < 1):
+            raise ValueError(f"backoff must be in (0, 1), got {self.backoff!r}")
+
+    @classmethod
+    def untuned(cls) -> BPTTConfig:
+        """The untuned baseline: Adam at a constant 3e-3, no clipping, no schedule, no guard."""
+        return cls(lr=3e-3)
+
+    @classmethod
+    def default(cls) -> BPTTConfig:
+        """The tuned baseline (the default of ``neuromotor train --method bptt``).
+
+        docs/learning.md gives the measurements behind each choice.
+        """
+        return cls(lr=3e-3, error_reference_mm=3.0, divergence_ratio=2.5)
+
+    def lr_at(self, progress: float, update: int = 0) -> float:
+        """Step size (before the error scaling and the guard's back-off) at ``progress`` in
+        [0, 1] of the budget, for the learner's ``update``-th update (0-based; the warm-up)."""
+        p = min(max(float(progress), 0.0), 1.0)
+        lr = self.lr
+        if self.lr_final is not None:
+            if self.schedule == "geometric":
+                lr = self.lr * (self.lr_final / self.lr) ** p
+            else:
+                lr = self.lr_final + (self.lr - self.lr_final) * 0.5 * (1.0 + math.cos(math.pi * p))
+        if self.warmup_updates:
+            lr *= min(1.0, (update + 1) / self.warmup_updates)
+        return lr
 
 
 class BPTT:
@@ -77,7 +175,15 @@ class BPTT:
         self.net = prep_net
         self.reacher = reacher
         c = config
-        self.optimizer = torch.optim.Adam(self.params, lr=c.lr, betas=(c.beta1, c.beta2), eps=c.eps)
+        groups = [
+            {"params": [prep_net.J_p], "lr_factor": c.J_p_lr_factor},
+            {"params": [prep_net.B_p, prep_net.b_p], "lr_factor": 1.0},
+        ]
+        self.optimizer = torch.optim.Adam(groups, lr=c.lr, betas=(c.beta1, c.beta2), eps=c.eps)
+        self.updates = 0  # Adam steps taken (the warm-up counts them)
+        self.backoff_scale = 1.0
+        self.best: dict | None = None  # best weights so far and their errors (mm)
+        self.resets = 0
 
     @property
     def episodes_per_update(self) -> int:
@@ -86,9 +192,15 @@ class BPTT:
     def step(self, progress: float) -> dict:
         """One Adam step on the mean loss.
 
+        Args:
+            progress: fraction of the budget spent, in [0, 1] (the schedule).
+
         Returns:
             dict with ``episodes``, ``loss`` (mean, m^2), ``noise_free_loss`` and
-            ``noise_free_error_mm`` ((n_targets,) before the step) and ``step_norm``.
+            ``noise_free_error_mm`` ((n_targets,) before the step), ``grad_norm`` (of the mean
+            loss, before clipping; 0 when the guard reset the weights), ``lr`` (the step size
+            used), ``step_norm`` and ``reset`` (True when the guard went back to the best
+            weights; the update is then skipped).
         """
         c = self.config
         n = self.targets.shape[0]
@@ -98,33 +210,94 @@ class BPTT:
         loss = outcome.loss  # eq. (32)
         if not torch.isfinite(loss).all():
             raise FloatingPointError("non-finite loss in a BPTT rollout")
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.mean().backward()
-        if c.max_grad_norm is not None:
-            torch.nn.utils.clip_grad_norm_(self.params, c.max_grad_norm)
-        lr = c.lr if c.lr_final is None else c.lr * (c.lr_final / c.lr) ** min(max(progress, 0), 1)
-        for group in self.optimizer.param_groups:
-            group["lr"] = lr
-        before = [p.detach().clone() for p in self.params]
-        self.optimizer.step()
-        with torch.no_grad():
-            sq = [((w - b).double() ** 2).sum() for w, b in zip(self.params, before, strict=True)]
-            step_norm = float(torch.sqrt(sum(sq)))
         per_target = loss.detach().view(c.repeats, n).mean(0)
-        error_mm = outcome.error_mm.detach().view(c.repeats, n)
-        return {
+        error_mm = outcome.error_mm.detach().view(c.repeats, n).mean(0)
+        info = {
             "episodes": len(targets),
             "loss": float(loss.detach().mean()),
             "noise_free_loss": per_target,
-            "noise_free_error_mm": error_mm.mean(0),
-            "step_norm": step_norm,
+            "noise_free_error_mm": error_mm,
         }
+        if self._diverged(error_mm):
+            return {**info, "grad_norm": 0.0, "lr": 0.0, "step_norm": 0.0, "reset": True}
+        self.optimizer.zero_grad(set_to_none=True)
+        loss.mean().backward()
+        grads = [p.grad for p in self.params]
+        grad_norm = float(torch.sqrt(sum((g.double() ** 2).sum() for g in grads)))
+        if not math.isfinite(grad_norm):
+            raise FloatingPointError("non-finite gradient in a BPTT update")
+        if c.max_grad_norm is not None and grad_norm > c.max_grad_norm:
+            for g in grads:
+                g.mul_(c.max_grad_norm / grad_norm)
+        lr = c.lr_at(progress, self.updates) * self.backoff_scale
+        if c.error_reference_mm is not None:  # error-scaled step
+            ratio = float(error_mm.mean()) / c.error_reference_mm
+            lr *= min(max(ratio, c.min_factor), 1.0)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr * group["lr_factor"]
+        before = [p.detach().clone() for p in self.params]
+        self.optimizer.step()
+        self.updates += 1
+        with torch.no_grad():
+            sq = [((w - b).double() ** 2).sum() for w, b in zip(self.params, before, strict=True)]
+            step_norm = float(torch.sqrt(sum(sq)))
+        return {**info, "grad_norm": grad_norm, "lr": lr, "step_norm": step_norm, "reset": False}
+
+    def _diverged(self, error_mm: torch.Tensor) -> bool:
+        """Divergence guard: track the best weights; go back to them on a rise (True)."""
+        c = self.config
+        if c.divergence_ratio is None:
+            return False
+        err = float(error_mm.mean())
+        best = None if self.best is None else float(self.best["error_mm"].mean())
+        if best is None or err < best:
+            self.best = {
+                "error_mm": error_mm.clone(),
+                "params": [p.detach().clone() for p in self.params],
+            }
+        elif err > c.divergence_ratio * best:
+            with torch.no_grad():
+                for p, b in zip(self.params, self.best["params"], strict=True):
+                    p.copy_(b)
+            self.optimizer.state.clear()  # fresh moments and bias correction
+            self.backoff_scale *= c.backoff
+            self.resets += 1
+            return True
+        self.backoff_scale = min(1.0, self.backoff_scale / c.backoff ** (1.0 / c.recovery_updates))
+        return False
 
     def state_dict(self) -> dict:
-        return {"optimizer": copy.deepcopy(self.optimizer.state_dict())}
+        """Optimizer, update counter and guard state (not the weights)."""
+        return {
+            "optimizer": copy.deepcopy(self.optimizer.state_dict()),
+            "updates": self.updates,
+            "backoff_scale": self.backoff_scale,
+            "resets": self.resets,
+            "best": None
+            if self.best is None
+            else {
+                "error_mm": self.best["error_mm"].clone(),
+                "params": [p.clone() for p in self.best["params"]],
+            },
+        }
 
     def load_state_dict(self, state: dict) -> None:
+        """Restore ``state_dict()``; raises ValueError if it does not fit this learner."""
         try:
             self.optimizer.load_state_dict(state["optimizer"])
-        except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+            self.updates = int(state.get("updates", 0))
+            self.backoff_scale = float(state.get("backoff_scale", 1.0))
+            self.resets = int(state.get("resets", 0))
+            best = state.get("best")
+            self.best = (
+                None
+                if best is None
+                else {
+                    "error_mm": best["error_mm"].to(self.params[0].device).clone(),
+                    "params": [
+                        b.to(p).clone() for p, b in zip(self.params, best["params"], strict=True)
+                    ],
+                }
+            )
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
             raise ValueError(f"BPTT state does not fit this learner: {exc}") from exc
