@@ -126,6 +126,8 @@ class TrainingConfig:
         task: the task (an unbound ``CenterOutTask``: start posture, targets, loss weights),
             bound to the plant's kinematics by ``build``; every command that loads the run
             rebuilds the same task from it.
+        n_neurons: N, the number of neurons of the preparation and the execution network (200,
+            the paper's); the node-perturbation noise has N dimensions per step.
     """
 
     learner: NodePerturbationConfig | BPTTConfig = field(
@@ -144,6 +146,7 @@ class TrainingConfig:
     floor_iterations: int = 5
     compile_plant: bool = True
     task: CenterOutTask = field(default_factory=CenterOutTask)
+    n_neurons: int = 200
 
     def __post_init__(self) -> None:
         if not isinstance(self.learner, NodePerturbationConfig | BPTTConfig):
@@ -156,6 +159,7 @@ class TrainingConfig:
         _int("episodes", self.episodes, 1)
         _int("eval_every", self.eval_every, 1)
         _int("floor_iterations", self.floor_iterations, 0)
+        _int("n_neurons", self.n_neurons, 1)
         if self.checkpoint_every is not None:
             _int("checkpoint_every", self.checkpoint_every, 1)
         if self.stop_at_error_mm is not None and not (self.stop_at_error_mm > 0):
@@ -181,12 +185,19 @@ class TrainingConfig:
     def make(
         cls, method: str = "node-perturbation", network: str = "two-rnn", **changes
     ) -> TrainingConfig:
-        """The default configuration of ``method`` (``"node-perturbation"`` or ``"bptt"``)."""
+        """The default configuration of ``method`` (``"node-perturbation"`` or ``"bptt"``).
+
+        Node perturbation: ``NodePerturbationConfig.default()`` and the field defaults (420 000
+        episodes, evaluations every 5 000). BPTT: ``BPTTConfig.default()`` with a budget sized
+        for it, ``BPTT_EPISODES`` episodes with evaluations every ``BPTT_EVAL_EVERY`` and a
+        checkpoint every quarter of the budget. ``changes`` override any field.
+        """
         if method == "node-perturbation":
             learner = NodePerturbationConfig.default()
         elif method == "bptt":
             learner = BPTTConfig.default()
-            changes = {"episodes": BPTT_EPISODES, "eval_every": BPTT_EVAL_EVERY, **changes}
+            sized = {"episodes": BPTT_EPISODES, "eval_every": BPTT_EVAL_EVERY}
+            changes = {**sized, "checkpoint_every": BPTT_EPISODES // 4, **changes}
         else:
             raise ValueError(f"method must be 'node-perturbation' or 'bptt', got {method!r}")
         return cls(learner=changes.pop("learner", learner), network=network, **changes)
@@ -254,10 +265,11 @@ def build(config: TrainingConfig, device: str | torch.device | None = None) -> S
     if config.compile_plant:
         arm.compile()
     task = config.task.bind(arm.kinematics)
-    exec_net = ExecutionRNN(config.exec_init, generator=config.seed)
+    exec_net = ExecutionRNN(config.exec_init, generator=config.seed, n_neurons=config.n_neurons)
     prep = PreparationRNN(
         config.prep_init,
         generator=_stream_seed(config.seed, 1),
+        n_neurons=config.n_neurons,
         noise_in_drive=config.noise_in_drive,
     )
     exec_net, prep = exec_net.to(device), prep.to(device)
@@ -485,6 +497,9 @@ def train(
         desc=f"{config.method} {config.network} seed {config.seed}",
         position=bar_position,
     )
+    loop.setdefault("rss_at_start_mib", _rss_mib())
+    if s.targets.device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(s.targets.device)
     session_start = time.perf_counter()
     wall0 = loop["wall_time_s"]
     last_ckpt = loop["episodes"]
@@ -621,6 +636,7 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
         "divergence_resets": loop.get("resets", []),
         **_floor(config, s),
         "norms": {**_norms(s.net), "x0_mean_norm": ev["x0_mean_norm"]},
+        "memory": _memory(loop, s),
         "config": config.to_dict(),
         "machine": {
             "platform": platform.platform(),
@@ -628,6 +644,32 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
             "torch_threads": torch.get_num_threads(),
             "torch": torch.__version__,
         },
+    }
+
+
+def _rss_mib() -> float | None:
+    """The process's resident memory now, MiB (None where /proc is missing)."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _memory(loop: dict, s: Setup) -> dict:
+    """Peak memory: the process's peak resident set (run alone in a process, the run's peak),
+    its resident set when the loop started (after building the plant and networks), and the
+    peak of the CUDA allocator on a GPU, MiB."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+    cuda = None
+    if s.targets.device.type == "cuda":
+        cuda = torch.cuda.max_memory_allocated(s.targets.device) / 2**20
+    return {
+        "peak_rss_mib": peak,
+        "rss_at_start_mib": loop.get("rss_at_start_mib"),
+        "cuda_peak_allocated_mib": cuda,
     }
 
 

@@ -21,6 +21,7 @@ __all__ = [
     "plot_reaches",
     "plot_loss_comparison",
     "plot_learner_comparison",
+    "plot_learner_bands",
     "recorded_reaches",
     "write_training_figures",
 ]
@@ -191,6 +192,61 @@ def plot_learner_comparison(
         ax.set_xscale("log")
     axes[0].set_title("per episode", fontsize=10)
     axes[1].set_title("per second of training", fontsize=10)
+    fig.tight_layout()
+    save(fig, str(path))
+
+
+def _bands(curves: Sequence[np.ndarray], n: int = 200):
+    """Median, min and max over seeds of log-interpolated curves on a shared log-spaced grid.
+
+    The grid spans the x range every seed covers (x > 0), so no seed is extrapolated.
+    """
+    curves = [np.asarray(c, dtype=float) for c in curves]
+    curves = [c[c[:, 0] > 0] for c in curves]
+    lo = max(c[0, 0] for c in curves)
+    hi = min(c[-1, 0] for c in curves)
+    grid = np.geomspace(lo, hi, n) if hi > lo else np.array([lo])
+    logs = np.array([np.interp(grid, c[:, 0], np.log(c[:, 1])) for c in curves])
+    return grid, np.exp(np.median(logs, 0)), np.exp(logs.min(0)), np.exp(logs.max(0))
+
+
+def plot_learner_bands(
+    by_episode: Mapping[str, Sequence[np.ndarray]],
+    by_time: Mapping[str, Sequence[np.ndarray]],
+    path: str | Path,
+    y_label: str = "mean noise-free error over the targets (mm)",
+    level_mm: float | None = 1.0,
+    title: str = "",
+) -> None:
+    """Two log-log panels, error against episodes and against wall time: median and range.
+
+    Args:
+        by_episode: label -> list (per seed) of (E, 2) arrays ``[episode, mean error mm]``.
+        by_time: label -> list (per seed) of (E, 2) arrays ``[wall time s, mean error mm]``.
+        path: the PNG written.
+        level_mm: a dotted horizontal line at this error (None: none).
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.3), sharey=True)
+    for ax, runs, x_label in (
+        (axes[0], by_episode, "episodes (rollouts of one target)"),
+        (axes[1], by_time, "wall-clock time of the run (s)"),
+    ):
+        for c, (label, curves) in enumerate(runs.items()):
+            color = plt.cm.tab10(c % 10)
+            grid, med, low, high = _bands(curves)
+            ax.fill_between(grid, low, high, color=color, alpha=0.2, lw=0)
+            n = len(curves)
+            ax.plot(grid, med, color=color, lw=2, label=f"{label}: median, range of {n} seeds")
+        if level_mm is not None:
+            ax.axhline(level_mm, color="k", ls=":", lw=1)
+        ax.set(xscale="log", yscale="log", xlabel=x_label)
+        ax.grid(alpha=0.3, which="both")
+    axes[0].set_ylabel(y_label)
+    axes[0].legend(fontsize=8)
+    axes[0].set_title("per episode", fontsize=10)
+    axes[1].set_title("per second", fontsize=10)
+    if title:
+        fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     save(fig, str(path))
 
