@@ -1,12 +1,15 @@
 """Short BPTT training runs for tuning ``BPTTConfig`` (the table in docs/learning.md).
 
     python scripts/bptt_tuning.py OUT_DIR NAME SEEDS EPISODES [KEY=VALUE ...]
+    python scripts/bptt_tuning.py table OUT_DIR [OUT_DIR ...]
 
 trains ``TrainingConfig.make("bptt")`` with the ``KEY=VALUE`` overrides (the ``--set`` syntax of
 ``neuromotor train``) for each seed in SEEDS (comma-separated) into ``OUT_DIR/NAME-seedS``, one
 after the other on one torch thread, skipping runs that finished, and prints one line per run:
 final and best noise-free mean error, the first update at or below 1 mm, the divergence resets
-and the wall time. Tuning uses seeds 0-2 only.
+and the wall time. Tuning uses seeds 0-2 only. ``table`` prints one markdown line per
+configuration found in the directories: what differs from the untuned baseline, and per seed the
+final error, the best error and the first episode at or below 1 mm.
 """
 
 from __future__ import annotations
@@ -32,6 +35,38 @@ def summary_line(name: str, m: dict) -> str:
     )
 
 
+def _learner_diff(learner: dict) -> str:
+    from neuromotor.config import encode
+    from neuromotor.learning.bptt import BPTTConfig
+
+    plain = encode(BPTTConfig.untuned())
+    d = [f"{k}={v}" for k, v in learner.items() if k != "type" and plain.get(k) != v]
+    return ", ".join(d) or "untuned"
+
+
+def table(*dirs: str) -> None:
+    groups: dict = {}
+    for d in dirs:
+        for f in sorted(Path(d).glob("*/" + METRICS)):
+            m = json.loads(f.read_text())
+            if m["method"] != "bptt":
+                continue
+            key = (_learner_diff(m["config"]["learner"]), m["episodes"])
+            groups.setdefault(key, []).append(m)
+    print("| configuration | episodes | seed: final / best error, first at or below 1 mm |")
+    print("|---|---|---|")
+    for (diff, episodes), ms in groups.items():
+        cells = []
+        for m in sorted(ms, key=lambda m: m["seed"]):
+            best = min(e["mean_error_mm"] for e in m["eval_curve"])
+            first = m["first_episode_below_mm"].get("1")
+            cells.append(
+                f"{m['seed']}: {m['mean_error_mm']:.2f} / {best:.2f} mm, "
+                + ("-" if first is None else f"{first}")
+            )
+        print(f"| {diff} | {episodes} | " + "; ".join(cells) + " |")
+
+
 def main(out: str, name: str, seeds: str, episodes: str, *sets: str) -> None:
     torch.set_num_threads(1)
     for seed in [int(s) for s in seeds.split(",")]:
@@ -46,4 +81,7 @@ def main(out: str, name: str, seeds: str, episodes: str, *sets: str) -> None:
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    if sys.argv[1] == "table":
+        table(*sys.argv[2:])
+    else:
+        main(*sys.argv[1:])

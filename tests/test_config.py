@@ -334,3 +334,18 @@ def test_every_field_of_training_config_is_reachable_by_set(capsys):
 
 _CONFLICTING = {"sequential", "antithetic", "draws_by_error", "self_coupling", "spectral_radius"}
 """Fields valid one at a time whose new values may conflict with each other in one call."""
+
+
+def test_bptt_method_takes_the_tuned_learner_and_its_own_budget(capsys):
+    from neuromotor.training import BPTT_EPISODES, BPTT_EVAL_EVERY
+
+    d = _show(capsys, "--method", "bptt")
+    c = TrainingConfig.from_dict(d)
+    assert c.learner == BPTTConfig.default() != BPTTConfig.untuned()
+    assert (c.episodes, c.eval_every) == (BPTT_EPISODES, BPTT_EVAL_EVERY)
+    assert BPTT_EPISODES < TrainingConfig().episodes  # not node perturbation's 420 000
+    # explicit settings win over the method's budget
+    c = TrainingConfig.from_dict(_show(capsys, "--method", "bptt", "--episodes", "800"))
+    assert c.episodes == 800 and c.eval_every == BPTT_EVAL_EVERY
+    c = TrainingConfig.from_dict(_show(capsys, "--method", "bptt", "--set", "eval_every=8"))
+    assert c.eval_every == 8

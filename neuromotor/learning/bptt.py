@@ -138,9 +138,21 @@ class BPTTConfig:
     def default(cls) -> BPTTConfig:
         """The tuned baseline (the default of ``neuromotor train --method bptt``).
 
+        Node perturbation's default step (``AdamStep`` of ``NodePerturbationConfig.default()``)
+        on the exact gradient: Adam at 1e-2 for ``B_p, b_p`` and 1e-3 for ``J_p``, the step
+        scaled down with the mean error below 3 mm, back to the best weights at half the step
+        when the error exceeds 2.5 times the best; no clipping, no schedule.
         docs/learning.md gives the measurements behind each choice.
         """
-        return cls(lr=3e-3, error_reference_mm=3.0, divergence_ratio=2.5)
+        return cls(
+            lr=1e-2,
+            J_p_lr_factor=0.1,
+            error_reference_mm=3.0,
+            min_factor=0.01,
+            divergence_ratio=2.5,
+            backoff=0.5,
+            recovery_updates=50,
+        )
 
     def lr_at(self, progress: float, update: int = 0) -> float:
         """Step size (before the error scaling and the guard's back-off) at ``progress`` in
