@@ -10,8 +10,9 @@ finished are kept, interrupted ones resumed. ``--reuse np:0=DIR`` takes an exist
 instead (its configuration must be the default's). Then ``OUT/comparison.json`` (every measure
 of ``neuromotor.experiments.learner_comparison.summarize``), ``OUT/comparison.md`` (the table)
 and ``OUT/learner_comparison.png`` (the figure) are written; ``--docs`` also copies the table
-into docs/experiments/motion_learning.md (between its ``learner-comparison`` markers) and the
-figure to docs/figures/learner_comparison.png.
+into docs/experiments/motion_learning.md (between its ``learner-comparison`` markers), the
+figure to docs/figures/learner_comparison.png and the summary to
+docs/data/learner_comparison.json (notebook 02 reads it).
 
 Cost on one thread of a 2-core x86_64 VM (measured with the CPU shared): a node-perturbation run
 about 10 minutes alone, a BPTT run about 5; the whole comparison, ten runs, about 75 minutes
@@ -116,7 +117,14 @@ def main(argv=None) -> None:
         _, tail = rest.split(END, 1)
         DOC.write_text(head + BEGIN + "\n" + table + "\n" + END + tail)
         shutil.copyfile(fig, ROOT / "docs" / "figures" / "learner_comparison.png")
-        print(f"wrote the table into {DOC} and docs/figures/learner_comparison.png")
+        (ROOT / "docs" / "data").mkdir(exist_ok=True)
+        shutil.copyfile(
+            args.out / "comparison.json", ROOT / "docs" / "data" / "learner_comparison.json"
+        )
+        print(
+            f"wrote the table into {DOC}, docs/figures/learner_comparison.png and "
+            "docs/data/learner_comparison.json"
+        )
 
 
 if __name__ == "__main__":
