@@ -80,6 +80,12 @@ for _cls in (
     register(_cls)
 
 
+BPTT_EPISODES = 16_000
+"""Budget of ``TrainingConfig.make("bptt")``, episodes (2 000 updates of the 8 targets)."""
+BPTT_EVAL_EVERY = 80
+"""Episodes between the noise-free evaluations of ``TrainingConfig.make("bptt")`` (10 updates)."""
+
+
 def _int(name: str, v, minimum: int) -> int:
     if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {v!r}")
@@ -122,6 +128,8 @@ class TrainingConfig:
         task: the task (an unbound ``CenterOutTask``: start posture, targets, loss weights),
             bound to the plant's kinematics by ``build``; every command that loads the run
             rebuilds the same task from it.
+        n_neurons: N, the number of neurons of the preparation and the execution network (200,
+            the paper's); the node-perturbation noise has N dimensions per step.
     """
 
     learner: NodePerturbationConfig | BPTTConfig = field(
@@ -140,6 +148,7 @@ class TrainingConfig:
     floor_iterations: int = 5
     compile_plant: bool = True
     task: CenterOutTask = field(default_factory=CenterOutTask)
+    n_neurons: int = 200
 
     def __post_init__(self) -> None:
         if not isinstance(self.learner, NodePerturbationConfig | BPTTConfig):
@@ -152,6 +161,7 @@ class TrainingConfig:
         _int("episodes", self.episodes, 1)
         _int("eval_every", self.eval_every, 1)
         _int("floor_iterations", self.floor_iterations, 0)
+        _int("n_neurons", self.n_neurons, 1)
         if self.checkpoint_every is not None:
             _int("checkpoint_every", self.checkpoint_every, 1)
         if self.stop_at_error_mm is not None and not (self.stop_at_error_mm > 0):
@@ -177,11 +187,19 @@ class TrainingConfig:
     def make(
         cls, method: str = "node-perturbation", network: str = "two-rnn", **changes
     ) -> TrainingConfig:
-        """The default configuration of ``method`` (``"node-perturbation"`` or ``"bptt"``)."""
+        """The default configuration of ``method`` (``"node-perturbation"`` or ``"bptt"``).
+
+        Node perturbation: ``NodePerturbationConfig.default()`` and the field defaults (420 000
+        episodes, evaluations every 5 000). BPTT: ``BPTTConfig.default()`` with a budget sized
+        for it, ``BPTT_EPISODES`` episodes with evaluations every ``BPTT_EVAL_EVERY`` and a
+        checkpoint every quarter of the budget. ``changes`` override any field.
+        """
         if method == "node-perturbation":
             learner = NodePerturbationConfig.default()
         elif method == "bptt":
-            learner = BPTTConfig()
+            learner = BPTTConfig.default()
+            sized = {"episodes": BPTT_EPISODES, "eval_every": BPTT_EVAL_EVERY}
+            changes = {**sized, "checkpoint_every": BPTT_EPISODES // 4, **changes}
         else:
             raise ValueError(f"method must be 'node-perturbation' or 'bptt', got {method!r}")
         return cls(learner=changes.pop("learner", learner), network=network, **changes)
@@ -263,10 +281,11 @@ def build(config: TrainingConfig, device: str | torch.device | None = None) -> S
     if config.compile_plant:  # the fastest measured path for the learner's rollouts
         batch = _rollout_batch(config.learner, len(task.target_names))
         arm.compile(**fast_compile_options(batch, requires_grad=config.method == "bptt"))
-    exec_net = ExecutionRNN(config.exec_init, generator=config.seed)
+    exec_net = ExecutionRNN(config.exec_init, generator=config.seed, n_neurons=config.n_neurons)
     prep = PreparationRNN(
         config.prep_init,
         generator=_stream_seed(config.seed, 1),
+        n_neurons=config.n_neurons,
         noise_in_drive=config.noise_in_drive,
     )
     exec_net, prep = exec_net.to(device), prep.to(device)
@@ -495,6 +514,9 @@ def train(
         desc=f"{config.method} {config.network} seed {config.seed}",
         position=bar_position,
     )
+    loop.setdefault("rss_at_start_mib", _rss_mib())
+    if s.targets.device.type == "cuda":
+        torch.cuda.reset_peak_memory_stats(s.targets.device)
     session_start = time.perf_counter()
     wall0 = loop["wall_time_s"]
     last_ckpt = loop["episodes"]
@@ -510,8 +532,10 @@ def train(
             if finished or loop["stopped_early"]:
                 break
             t0 = time.perf_counter()
+            before = (loop["episodes"], wall0 + t0 - session_start, loop["train_time_s"])
             out = learner.step(loop["episodes"] / config.episodes)
             loop["train_time_s"] += time.perf_counter() - t0
+            _record_update(loop, out, before)
             loop["episodes"] += out["episodes"]
             loop["updates"] += 1
             loop["train_curve"].append([loop["episodes"], out["loss"]])
@@ -544,6 +568,34 @@ def train(
     return metrics
 
 
+THRESHOLDS_MM = (10.0, 3.0, 1.0)
+"""Error levels whose first crossing is recorded (``first_episode_below_mm``), mm."""
+
+
+def _record_update(loop: dict, out: dict, before: tuple[int, float, float]) -> None:
+    """Keep the learner's own noise-free errors of the weights it was given (every update).
+
+    BPTT's rollouts and node perturbation's noise-free baseline rollouts are noise-free reaches
+    of the weights before the update, so they time the first crossing of each error level to
+    one update, at no extra cost (``first_update_below_mm``; the evaluations every
+    ``eval_every`` episodes time it to ``eval_every``).
+    """
+    err = out.get("noise_free_error_mm")
+    if err is None:
+        return
+    episode, wall, train_time = before
+    mean = float(err.mean())
+    curve = loop.setdefault("update_curve", [])
+    curve.append(
+        [episode, mean, wall, train_time] + ([out["grad_norm"]] if "grad_norm" in out else [])
+    )
+    first = loop.setdefault("first_update_below_mm", {})
+    for thr in THRESHOLDS_MM:
+        key = f"{thr:g}"
+        if key not in first and mean <= thr:
+            first[key] = {"episode": episode, "wall_time_s": wall, "train_time_s": train_time}
+
+
 def _evaluate_into(loop: dict, s: Setup, config: TrainingConfig, bar) -> None:
     ev = noise_free_evaluation(s)
     entry = {
@@ -558,7 +610,7 @@ def _evaluate_into(loop: dict, s: Setup, config: TrainingConfig, bar) -> None:
         **_norms(s.net),
     }
     loop["eval_curve"].append(entry)
-    for thr in (10.0, 3.0, 1.0):
+    for thr in THRESHOLDS_MM:
         key = f"{thr:g}"
         if key not in loop["first_below_mm"] and ev["mean_error_mm"] <= thr:
             loop["first_below_mm"][key] = loop["episodes"]
@@ -594,10 +646,14 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
         "eval_curve": loop["eval_curve"],
         "train_loss_curve": _thin(loop["train_curve"], 2000),
         "first_episode_below_mm": loop["first_below_mm"],
+        "first_wall_time_below_mm": _first_wall_times(loop),
+        "first_update_below_mm": loop.get("first_update_below_mm", {}),
+        "update_curve": _thin(loop.get("update_curve", []), 4000),
         "stopped_early": loop["stopped_early"],
         "divergence_resets": loop.get("resets", []),
         **_floor(config, s),
         "norms": {**_norms(s.net), "x0_mean_norm": ev["x0_mean_norm"]},
+        "memory": _memory(loop, s),
         "config": config.to_dict(),
         "machine": {
             "platform": platform.platform(),
@@ -606,6 +662,38 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
             "torch": torch.__version__,
         },
     }
+
+
+def _rss_mib() -> float | None:
+    """The process's resident memory now, MiB (None where /proc is missing)."""
+    try:
+        pages = int(Path("/proc/self/statm").read_text().split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def _memory(loop: dict, s: Setup) -> dict:
+    """Peak memory: the process's peak resident set (run alone in a process, the run's peak),
+    its resident set when the loop started (after building the plant and networks), and the
+    peak of the CUDA allocator on a GPU, MiB."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # kB on Linux
+    cuda = None
+    if s.targets.device.type == "cuda":
+        cuda = torch.cuda.max_memory_allocated(s.targets.device) / 2**20
+    return {
+        "peak_rss_mib": peak,
+        "rss_at_start_mib": loop.get("rss_at_start_mib"),
+        "cuda_peak_allocated_mib": cuda,
+    }
+
+
+def _first_wall_times(loop: dict) -> dict:
+    """Wall time (s) of the evaluation that first found each error level (``first_below_mm``)."""
+    at = {e["episode"]: e["wall_time_s"] for e in loop["eval_curve"]}
+    return {k: at.get(ep) for k, ep in loop["first_below_mm"].items()}
 
 
 def _floor(config: TrainingConfig, s: Setup) -> dict:
