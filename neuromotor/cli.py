@@ -154,6 +154,13 @@ def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train the preparation network on center-out reaching")
     p.add_argument("--method", choices=["node-perturbation", "bptt"], default=None)
     p.add_argument("--network", choices=["two-rnn", "one-rnn"], default=None)
+    p.add_argument(
+        "--task",
+        choices=["paper", "human-like"],
+        default=None,
+        help="paper: the loss of eq. (32) alone (default); human-like: eq. (32) plus the "
+        "trajectory costs TrajectoryCost() (finer settings: --set task.trajectory.KEY=VALUE)",
+    )
     p.add_argument("--seed", type=_seed, default=None, help="seed (default 0)")
     p.add_argument("--episodes", type=_positive_int, default=None, help="episode budget")
     p.add_argument(
@@ -234,8 +241,13 @@ def _training_config(args):
                     "give one of them"
                 )
     else:
-        config = TrainingConfig.make(args.method or "node-perturbation", args.network or "two-rnn")
+        make = TrainingConfig.human_like if args.task == "human-like" else TrainingConfig.make
+        config = make(args.method or "node-perturbation", args.network or "two-rnn")
     changes: dict = {}
+    if args.task is not None and args.config:  # the named task replaces the file's costs
+        from .task import CenterOutTask
+
+        changes["task.trajectory"] = CenterOutTask.preset(args.task).trajectory
     if args.seed is not None:
         changes["seed"] = args.seed
     if args.episodes is not None:
@@ -271,7 +283,15 @@ def _run_train(args) -> None:
         given = (
             [
                 f"--{k.replace('_', '-')}"
-                for k in ("method", "network", "seed", "episodes", "config", "start_posture")
+                for k in (
+                    "method",
+                    "network",
+                    "task",
+                    "seed",
+                    "episodes",
+                    "config",
+                    "start_posture",
+                )
                 if getattr(args, k) is not None
             ]
             + (["--set"] if args.set else [])
@@ -295,9 +315,13 @@ def _run_train(args) -> None:
         print(json.dumps(config.to_dict(), indent=1))
         return
     _set_threads(args.threads)
+    from .trajectory import TrajectoryCost
+
+    cost = config.task.trajectory
+    task = "paper" if cost is None else "human-like" if cost == TrajectoryCost() else "custom"
     print(
-        f"neuromotor train: method={config.method} network={config.network} seed={config.seed} "
-        f"episodes={config.episodes} threads={args.threads}"
+        f"neuromotor train: method={config.method} network={config.network} task={task} "
+        f"seed={config.seed} episodes={config.episodes} threads={args.threads}"
     )
     try:
         metrics = train(config, out, resume=resume, progress=not args.no_progress)

@@ -7,6 +7,11 @@ execution network and an arm, and scores initial states directly (the entry poin
 of the execution-floor study), or prepares them from a preparation network (node perturbation,
 BPTT).
 
+A task with trajectory costs (``CenterOutTask.trajectory``) is scored from a record-free
+rollout that keeps the arm's state every ``sample_every_steps`` steps
+(``plant.sampled.rollout_sampled``) and the excitations of every step; a task without them takes
+the final-state rollout alone, exactly as before the costs existed.
+
 Time-major stacks ``(time, batch, ...)`` throughout; everything is differentiable.
 """
 
@@ -19,9 +24,10 @@ from torch import nn
 
 from .networks import EXECUTION_STEPS
 from .plant.arm import Arm, ArmState, Trajectory
+from .plant.sampled import rollout_sampled
 from .task import CenterOutTask
 
-__all__ = ["prepare", "execute", "simulate", "Reacher", "Reach", "Outcome"]
+__all__ = ["prepare", "execute", "simulate", "Reacher", "Reach", "Outcome", "TrajectoryTerms"]
 
 
 def prepare(
@@ -80,12 +86,38 @@ class Outcome:
         error_mm: (batch,) final distance to the targets, mm.
         hand_pos: (batch, 2) final hand position, m.
         hand_vel: (batch, 2) final hand velocity, m/s.
+        trajectory_loss: (batch,) the trajectory terms included in ``loss``, m^2, or None
+            when the task has none (eq. (32) alone).
     """
 
     loss: torch.Tensor
     error_mm: torch.Tensor
     hand_pos: torch.Tensor
     hand_vel: torch.Tensor
+    trajectory_loss: torch.Tensor | None = None
+
+
+@dataclass(frozen=True)
+class TrajectoryTerms:
+    """What a task with trajectory costs scores, from one sampled rollout.
+
+    Attributes:
+        hand_pos: (batch, 2) final hand position, m.
+        hand_vel: (batch, 2) final hand velocity, m/s.
+        residuals: (batch, R) the tracking and jerk residuals, m
+            (``TrajectoryCost.residuals``).
+        effort: (batch,) the weighted effort term, m^2.
+    """
+
+    hand_pos: torch.Tensor
+    hand_vel: torch.Tensor
+    residuals: torch.Tensor
+    effort: torch.Tensor
+
+    @property
+    def trajectory_loss(self) -> torch.Tensor:
+        """(batch,) the trajectory terms, m^2: ``sum residuals^2 + effort``."""
+        return (self.residuals**2).sum(-1) + self.effort
 
 
 class Reacher(nn.Module):
@@ -129,6 +161,8 @@ class Reacher(nn.Module):
             raise ValueError(f"execution_steps must be a positive integer, got {execution_steps!r}")
         if execution_steps < 1:
             raise ValueError(f"execution_steps must be a positive integer, got {execution_steps!r}")
+        if task.trajectory is not None:
+            task.trajectory.check_execution(execution_steps * arm.dt)
         self.task = task
         self.exec_net = exec_net
         self.arm = arm
@@ -164,12 +198,48 @@ class Reacher(nn.Module):
         """Reaches from x_e0 (batch, N) to targets (batch, 2) m, scored by the task (one rollout).
 
         Every learner and search scores reaches through this method, so a task's loss is the
-        same for node perturbation, BPTT, the floor and the generalization search.
+        same for node perturbation, BPTT, the floor and the generalization search. With
+        trajectory costs the loss is eq. (32) plus ``task.trajectory_loss`` (one sampled
+        rollout, ``trajectory_terms``).
         """
         self._check_batch(x_e0, targets)
+        if self.task.trajectory is not None:
+            t = self.trajectory_terms(x_e0, targets)
+            extra = t.trajectory_loss
+            loss = self.task.loss(t.hand_pos, t.hand_vel, targets) + extra  # eq. (32) + costs
+            err = self.task.final_error_mm(t.hand_pos, targets)
+            return Outcome(loss, err, t.hand_pos, t.hand_vel, extra)
         p, v = self.final_hand(x_e0)
         loss = self.task.loss(p, v, targets)  # eq. (32)
         return Outcome(loss, self.task.final_error_mm(p, targets), p, v)
+
+    def trajectory_terms(self, x_e0: torch.Tensor, targets: torch.Tensor) -> TrajectoryTerms:
+        """The final hand and the trajectory terms of reaches from x_e0 (batch, N) to targets.
+
+        One record-free rollout that keeps the arm's state every
+        ``task.trajectory.sample_every_steps`` steps (``plant.sampled.rollout_sampled``) and the
+        excitations of every step; differentiable. Needs a task with trajectory costs.
+        """
+        cost = self.task.trajectory
+        if cost is None:
+            raise ValueError("trajectory_terms needs a task with trajectory costs (trajectory=...)")
+        self._check_batch(x_e0, targets)
+        z = execute(self.exec_net, x_e0, self.execution_steps)
+        start = self.start_state(x_e0.shape[0])
+        p_S = self.task.start_hand(dtype=targets.dtype, device=targets.device)
+        if cost.has_residuals:
+            s = rollout_sampled(self.arm, start, z, cost.sample_every_steps)
+            S, B = s.q.shape[:2]
+            pos, jac = self.arm.kinematics.position_and_jacobian(s.q.reshape(S * B, 2))
+            vel = (jac @ s.qd.reshape(S * B, 2, 1)).squeeze(-1)
+            pos, vel = pos.reshape(S, B, 2), vel.reshape(S, B, 2)
+            time_s = s.steps.to(dtype=targets.dtype, device=targets.device) * self.arm.dt
+            res = cost.residuals(time_s, pos, vel, p_S, targets)
+            p, v = pos[-1], vel[-1]
+        else:
+            p, v = self.arm.hand(simulate(self.arm, z, start, record=False))
+            res = targets.new_zeros(targets.shape[0], 0)
+        return TrajectoryTerms(p, v, res, cost.effort(z))
 
     def loss_from_initial_states(self, x_e0: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
         """The task's loss (batch,) m^2 of reaches from x_e0 (batch, N) to targets (batch, 2) m."""

@@ -28,6 +28,11 @@ tau_act = 10 ms to follow the excitations, so the arm starts to sag before the m
 the learned initial states have to account for that (it is part of the plant, not a transient
 that is hidden).
 
+Trajectory costs (an addition to the paper): ``trajectory=TrajectoryCost(...)`` adds weighted
+terms for the path and the effort to eq. (32) (``neuromotor.trajectory``); the default
+``trajectory=None`` is eq. (32) alone. ``trajectory_loss`` computes the added terms from the
+sampled hand and the excitations; ``rollout.Reacher.outcome`` scores every reach with both.
+
 Configuration: a ``CenterOutTask`` is also the task's configuration (``TrainingConfig.task``,
 JSON, ``--set task.KEY=VALUE``). Made without kinematics it is an unbound specification whose
 fields are checked but whose geometry (p_S, the targets, the workspace) is not available;
@@ -53,16 +58,20 @@ from pathlib import Path
 
 import torch
 
-from .config import register
+from .config import encode, register
 from .plant.kinematics import HandKinematics
+from .trajectory import TrajectoryCost
 from .units import DEG, MM
 
-__all__ = ["CenterOutTask", "TARGET_NAMES"]
+__all__ = ["CenterOutTask", "TARGET_NAMES", "TASK_PRESETS"]
 
 TARGET_NAMES = "ABCDEFGH"
 """Names of the eight targets of Fig. 3, in the order of ``CenterOutTask.targets()``."""
 
 _IK_TOLERANCE_M = 1e-6
+
+TASK_PRESETS = ("paper", "human-like")
+"""Named tasks (``neuromotor train --task``): eq. (32) alone, or with ``TrajectoryCost()``."""
 
 
 @register
@@ -86,6 +95,8 @@ class CenterOutTask:
         baseline_activation: activation of every muscle while resting at S (0.01 = a_min).
         joint_margin_rad: a reachable target needs joint angles this far inside the joint
             ranges of the kinematics (``q_min``, ``q_max``), rad (5 deg).
+        trajectory: trajectory costs added to eq. (32) (``TrajectoryCost``), or None for
+            eq. (32) alone (the paper's loss, the default).
     """
 
     kinematics: HandKinematics | None = field(
@@ -100,8 +111,13 @@ class CenterOutTask:
     gamma2_s2: float = 0.005
     baseline_activation: float = 0.01
     joint_margin_rad: float = 5.0 * DEG
+    trajectory: TrajectoryCost | None = None
 
     def __post_init__(self) -> None:
+        if self.trajectory is not None and not isinstance(self.trajectory, TrajectoryCost):
+            raise ValueError(
+                f"trajectory must be a TrajectoryCost or None, got {self.trajectory!r}"
+            )
         if self.kinematics is not None and not isinstance(self.kinematics, HandKinematics):
             raise ValueError(
                 f"kinematics must be the plant's HandKinematics (arm.kinematics), got "
@@ -148,6 +164,16 @@ class CenterOutTask:
         if self.targets_m is None:
             angles = torch.arange(72, dtype=torch.float64) * (5.0 * DEG)
             self.check_reachable(self.circle(angles), what="circle point (every 5 deg from +x)")
+
+    @classmethod
+    def preset(cls, name: str, **changes) -> CenterOutTask:
+        """A named task of ``TASK_PRESETS`` (unbound): ``"paper"`` is eq. (32) alone,
+        ``"human-like"`` adds the trajectory costs ``TrajectoryCost()`` (straight, minimum-jerk
+        reaches); ``changes`` replace other fields."""
+        if name not in TASK_PRESETS:
+            raise ValueError(f"unknown task {name!r}; allowed are {list(TASK_PRESETS)}")
+        trajectory = TrajectoryCost() if name == "human-like" else None
+        return cls(**{"trajectory": trajectory, **changes})
 
     def bind(self, kinematics: HandKinematics) -> CenterOutTask:
         """The same task bound to the plant's kinematics (checks posture and targets)."""
@@ -275,6 +301,31 @@ class CenterOutTask:
         speed = (hand_vel**2).sum(-1)
         return self.gamma1 * position + self.gamma2_s2 * speed  # eq. (32)
 
+    def trajectory_loss(
+        self,
+        time_s: torch.Tensor,
+        hand_pos: torch.Tensor,
+        hand_vel: torch.Tensor,
+        z: torch.Tensor,
+        targets: torch.Tensor,
+    ) -> torch.Tensor:
+        """The trajectory terms added to eq. (32), (batch,), m^2 (zeros without ``trajectory``).
+
+        Args:
+            time_s: (S,) hand sample times from the start of the execution, s.
+            hand_pos: (S, batch, 2) sampled hand positions, m (sample 0 at p_S).
+            hand_vel: (S, batch, 2) sampled hand velocities, m/s.
+            z: (steps, batch, 9) the excitations of every execution step.
+            targets: (batch, 2) targets, m.
+        """
+        targets = _check_targets(targets)
+        if self.trajectory is None:
+            return targets.new_zeros(targets.shape[0])
+        c = self.trajectory
+        start = self.start_hand(dtype=targets.dtype, device=targets.device)
+        r = c.residuals(time_s, hand_pos, hand_vel, start, targets)
+        return (r**2).sum(-1) + c.effort(z)
+
     @staticmethod
     def final_error_mm(hand_pos: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
         """Distance from the final hand position to the target, (batch,), mm."""
@@ -334,7 +385,7 @@ class CenterOutTask:
         for f in fields(self):
             if f.name != "kinematics":
                 v = getattr(self, f.name)
-                out[f.name] = _listify(v)
+                out[f.name] = encode(v) if f.name == "trajectory" else _listify(v)
         return out
 
 

@@ -61,6 +61,7 @@ __all__ = [
     "load_config",
     "load_trained",
     "noise_free_evaluation",
+    "reach_evaluation",
 ]
 
 CHECKPOINT = "checkpoint.pt"
@@ -184,6 +185,18 @@ class TrainingConfig:
             raise ValueError(f"method must be 'node-perturbation' or 'bptt', got {method!r}")
         return cls(learner=changes.pop("learner", learner), network=network, **changes)
 
+    @classmethod
+    def human_like(
+        cls, method: str = "node-perturbation", network: str = "two-rnn", **changes
+    ) -> TrainingConfig:
+        """``neuromotor train --task human-like``: ``make`` with the human-like task.
+
+        The task adds the trajectory costs ``TrajectoryCost()`` to eq. (32)
+        (``CenterOutTask.preset("human-like")``); ``changes`` as for ``make``.
+        """
+        task = changes.pop("task", CenterOutTask.preset("human-like"))
+        return cls.make(method, network, task=task, **changes)
+
     def to_dict(self) -> dict:
         """JSON-ready dict; nested option objects carry their class name under ``"type"``."""
         return encode(self)
@@ -277,7 +290,7 @@ def noise_free_evaluation(s: Setup, targets: torch.Tensor | None = None) -> dict
         x0 = s.net.final_state(s.task.input(targets))
         o = s.reacher.outcome(x0, targets)
         loss, err, v = o.loss, o.error_mm, o.hand_vel
-    return {
+    out = {
         "loss": loss.tolist(),
         "final_error_mm": err.tolist(),
         "final_speed_mps": v.norm(dim=-1).tolist(),
@@ -286,6 +299,25 @@ def noise_free_evaluation(s: Setup, targets: torch.Tensor | None = None) -> dict
         "std_error_mm": float(err.std(unbiased=False)),
         "x0_mean_norm": float(x0.norm(dim=-1).mean()),
     }
+    if o.trajectory_loss is not None:  # the task's trajectory terms (included in the loss)
+        out["trajectory_loss"] = o.trajectory_loss.tolist()
+        out["mean_trajectory_loss"] = float(o.trajectory_loss.mean())
+    return out
+
+
+def reach_evaluation(s: Setup, targets: torch.Tensor | None = None) -> dict:
+    """The measures of the noise-free reaches of ``targets`` (default A-H), JSON-ready.
+
+    ``analysis.reach``: per target ``linearity``, ``speed_profile_r2``, ``speed_peaks``,
+    ``peak_speed_mps``, ``movement_time_s``, the means ``mean_linearity`` and
+    ``mean_speed_profile_r2``, and ``reach_summary``.
+    """
+    from .analysis.reach import reach_measures
+
+    targets = s.targets if targets is None else targets.to(s.net.J_p)
+    with torch.no_grad(), s.arm.eager():
+        x0 = s.net.final_state(s.task.input(targets))
+        return reach_measures(s.reacher, x0, targets).metrics()
 
 
 def _norms(net: nn.Module) -> dict:
@@ -539,6 +571,7 @@ def _evaluate_into(loop: dict, s: Setup, config: TrainingConfig, bar) -> None:
         "final_error_mm": ev["final_error_mm"],
         "x0_mean_norm": ev["x0_mean_norm"],
         **_norms(s.net),
+        **({"mean_trajectory_loss": ev["mean_trajectory_loss"]} if "trajectory_loss" in ev else {}),
     }
     loop["eval_curve"].append(entry)
     for thr in (10.0, 3.0, 1.0):
@@ -572,6 +605,8 @@ def _metrics(config: TrainingConfig, s: Setup, loop: dict) -> dict:
         "std_error_mm": ev["std_error_mm"],
         "final_speed_mps": ev["final_speed_mps"],
         "final_loss": ev["loss"],
+        **{k: ev[k] for k in ("trajectory_loss", "mean_trajectory_loss") if k in ev},
+        **reach_evaluation(s),
         "loss_curve": [[e["episode"], e["mean_loss"]] for e in loop["eval_curve"]],
         "error_curve_mm": [[e["episode"], e["mean_error_mm"]] for e in loop["eval_curve"]],
         "eval_curve": loop["eval_curve"],
@@ -600,6 +635,20 @@ def _floor(config: TrainingConfig, s: Setup) -> dict:
     t0 = time.perf_counter()
     with torch.no_grad():
         x0 = s.net.final_state(s.task.input(s.targets))
+    if s.task.trajectory is not None:  # the task's whole loss, trajectory terms included
+        from .analysis.trajectory_floor import TrajectoryLM, trajectory_floor
+
+        with s.arm.eager():
+            res = trajectory_floor(
+                s.reacher, s.targets, TrajectoryLM(config.floor_iterations), initial_states=x0
+            )
+        return {
+            "exec_floor_mm": res["final_error_mm"],
+            "exec_floor_mean_mm": res["mean_error_mm"],
+            "exec_floor_wall_time_s": time.perf_counter() - t0,
+            "exec_floor_loss": res["loss"],
+            "exec_floor_reach_summary": res["summary"],
+        }
     with s.arm.eager():  # a new batch size: compiling it would cost more than it saves
         res = optimize_initial_states(
             s.reacher,

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import torch
 
-from ..training import load_trained, noise_free_evaluation
+from ..training import load_trained, noise_free_evaluation, reach_evaluation
 
 __all__ = ["evaluate"]
 
@@ -36,8 +36,11 @@ def evaluate(
 
     Returns:
         dict with ``targets_m``, ``final_error_mm`` per target, ``mean_error_mm``,
-        ``std_error_mm``, ``final_speed_mps``, ``loss`` (eq. 32, m^2), ``episodes`` trained and
-        ``seed``.
+        ``std_error_mm``, ``final_speed_mps``, ``loss`` (the task's: eq. 32, plus the trajectory
+        costs if the run has them, then also ``trajectory_loss``), the reach measures
+        (``training.reach_evaluation``: per target ``linearity``, ``speed_profile_r2``,
+        ``speed_peaks``, ``peak_speed_mps``, ``movement_time_s``; ``mean_linearity``,
+        ``mean_speed_profile_r2``, ``reach_summary``), ``episodes`` trained and ``seed``.
     """
     config, setup, ckpt = load_trained(checkpoint_dir, device)
     targets = setup.task.read_targets_csv(targets_file, dtype=setup.net.J_p.dtype)
@@ -55,6 +58,8 @@ def evaluate(
         "std_error_mm": ev["std_error_mm"],
         "final_speed_mps": ev["final_speed_mps"],
         "loss": ev["loss"],
+        **{k: ev[k] for k in ("trajectory_loss", "mean_trajectory_loss") if k in ev},
+        **reach_evaluation(setup, targets),
     }
     out_json = Path(out_json)
     out_json.parent.mkdir(parents=True, exist_ok=True)

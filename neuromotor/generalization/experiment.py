@@ -13,7 +13,8 @@ by default) and score the final hand position and velocity with ``task.loss`` ag
 Every iteration evaluates the ``m * popsize`` candidates of all m targets as one batched
 rollout (one call of the loss per iteration).
 
-Output ``out_dir/results.json`` (see `generalize` for the fields) and, unless ``figures=False``,
+Output ``out_dir/results.json`` (see `generalize` for the fields), ``reaches.pt`` (the final
+reaches: time, hand positions and velocities, targets) and, unless ``figures=False``,
 ``fig8_trajectories.png`` (final reaches), ``fig9_latent.png`` (the targets' optimal latent
 coordinates beside the learned ones) and ``loss_per_iteration.png`` (best loss so far, averaged
 over the targets).
@@ -28,6 +29,7 @@ from pathlib import Path
 
 import torch
 
+from ..config import encode
 from ..training import Setup, load_trained
 from .latent import LatentSpace
 from .search import (
@@ -38,9 +40,20 @@ from .search import (
     random_initialization,
 )
 
-__all__ = ["BASES", "INITS", "parse_basis", "learned_states", "search_box", "generalize", "RESULTS"]
+__all__ = [
+    "BASES",
+    "INITS",
+    "parse_basis",
+    "learned_states",
+    "search_box",
+    "generalize",
+    "RESULTS",
+    "REACHES",
+]
 
 RESULTS = "results.json"
+REACHES = "reaches.pt"
+"""The final reaches (time, hand positions and velocities, targets) as tensors."""
 BASES = {"all": "ABCDEFGH", "A,C,E,G": "ACEG", "B,D,F,H": "BDFH"}
 """Named bases of learned targets: the paper's 8 and its two sets of 4 (Fig. 11)."""
 INITS = ("idw", "random", "mean")
@@ -177,10 +190,15 @@ def generalize(
         ``final_error_mm``, ``final_loss`` (m^2), ``best_loss_per_iteration`` (best so far after
         each iteration, m^2), ``w_star``, ``mu0``, ``evaluations``), ``mean_error_mm``,
         ``std_error_mm`` (population std), ``median_error_mm``, ``max_error_mm``,
-        ``mean_best_loss_per_iteration``, ``wall_time_s`` (the search: all iterations with their
-        rollouts), ``total_time_s`` (the whole call), ``rollouts``, ``loss_calls``,
-        ``rollouts_per_call``, ``seed`` and the settings (``search_box``: the box's lower and
-        upper corners, or None), and ``latent``: the basis, the
+        ``mean_best_loss_per_iteration``, the reach measures of the final reaches
+        (``analysis.reach``: per target ``linearity``, ``speed_profile_r2``, ``speed_peaks``,
+        ``final_speed_mps``, also in ``targets``; ``mean_linearity``,
+        ``mean_speed_profile_r2``, ``reach_summary``), ``trajectory`` (the task's trajectory
+        costs, which the search minimizes with eq. (32), or None), ``wall_time_s`` (the
+        search: all iterations with their rollouts), ``total_time_s`` (the whole call),
+        ``rollouts``, ``loss_calls``, ``rollouts_per_call``, ``seed`` and the settings
+        (``search_box``: the box's lower and upper corners, or None), and ``latent``: the
+        basis, the
         ``explained_variance_ratio`` per axis and its ``explained_variance`` sum, the
         ``reconstruction_error`` of each learned state (``||s - decode(encode(s))||``, potential
         units) with its ``relative_reconstruction_error`` (over ``||s - s_bar||``), and
@@ -261,6 +279,7 @@ def generalize(
         x_best = latent_net.decode(result.w_best.to(dtype)).to(dev)
         goal = targets_net.to(dev)
         o = reacher.outcome(x_best, goal)
+        reach = reacher.reach(x_best)  # recorded: the measures, the figures and REACHES
         final_loss = o.loss.to(device="cpu", dtype=torch.float64)
         final_err = o.error_mm.to(device="cpu", dtype=torch.float64)
         learned_err = reacher.final_error_mm(states.to(dev), basis_targets.to(dev)).cpu()
@@ -271,10 +290,18 @@ def generalize(
     best_so_far = result.best_loss_so_far  # (iterations, m)
     evr = latent.explained_variance_ratio
 
+    from ..analysis.reach import measure_trajectory
+
+    measures = measure_trajectory(reach.trajectory, goal, task.start_hand(dtype=dtype).to(dev))
+    per_reach = measures.per_reach()
     per_target = [
         {
             "target_m": targets[j].tolist(),
             "final_error_mm": float(final_err[j]),
+            "final_speed_mps": per_reach["final_speed_mps"][j],
+            "linearity": per_reach["linearity"][j],
+            "speed_profile_r2": per_reach["speed_profile_r2"][j],
+            "speed_peaks": per_reach["speed_peaks"][j],
             "final_loss": float(final_loss[j]),
             "best_loss_per_iteration": best_so_far[:, j].tolist(),
             "w_star": result.w_best[j].tolist(),
@@ -303,6 +330,9 @@ def generalize(
         "median_error_mm": float(final_err.median()),
         "max_error_mm": float(final_err.max()),
         "mean_best_loss_per_iteration": best_so_far.mean(dim=1).tolist(),
+        **measures.metrics(),
+        "final_speed_mps": per_reach["final_speed_mps"],
+        "trajectory": None if task.trajectory is None else encode(task.trajectory),
         "wall_time_s": search_time,
         "total_time_s": time.perf_counter() - t_start,
         "rollouts": int(sum(calls)),
@@ -324,6 +354,16 @@ def generalize(
     }
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    tr = reach.trajectory
+    torch.save(
+        {
+            "time_s": tr.time_s.cpu(),
+            "hand_position_m": tr.hand_position_m.cpu(),
+            "hand_velocity_mps": tr.hand_velocity_mps.cpu(),
+            "targets_m": targets.cpu(),
+        },
+        out_dir / REACHES,
+    )
     if figures:
         _write_figures(setup, latent_net, result, targets, out, out_dir)
         out["total_time_s"] = time.perf_counter() - t_start
