@@ -35,6 +35,7 @@ from .experiments import EXPERIMENTS
 from .experiments import execution_floor as _floor
 from .experiments import fault_tolerance as _fault
 from .experiments import generalization as _generalization
+from .experiments import human_like as _human
 from .experiments import learner_comparison as _bptt
 from .experiments import motion_learning as _learning
 from .experiments import network_comparison as _compare
@@ -66,6 +67,7 @@ class ReproduceSettings:
         floor: the execution network's floor (``experiments.execution_floor.Settings``).
         compare: Fig. 7 (``experiments.network_comparison.Settings``).
         bptt: BPTT against node perturbation (``experiments.learner_comparison.Settings``).
+        human_like: human-like reaches (``experiments.human_like.Settings``).
     """
 
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -77,6 +79,7 @@ class ReproduceSettings:
     floor: _floor.Settings = field(default_factory=_floor.Settings)
     compare: _compare.Settings = field(default_factory=_compare.Settings)
     bptt: _bptt.Settings = field(default_factory=_bptt.Settings)
+    human_like: _human.Settings = field(default_factory=_human.Settings)
 
     def __post_init__(self) -> None:
         if not self.seeds or len(set(self.seeds)) != len(self.seeds):

@@ -17,7 +17,11 @@ one unit of the term is worth:
   ``p_ref(t) = p_S + (p_d - p_S) f((t - onset_s) / duration_s)``,
   ``f(tau) = 10 tau^3 - 15 tau^4 + 6 tau^5`` on [0, 1] (0 before, 1 after): a straight path with a
   bell-shaped speed, at rest at the target from ``onset_s + duration_s`` on. ``w_track``
-  (``tracking``) is dimensionless.
+  (``tracking``) is dimensionless. Optionally the velocity too,
+  ``C_vel = mean_k ||v(t_k) - v_ref(t_k)||^2`` (m^2/s^2) against the reference's velocity
+  ``v_ref(t) = (p_d - p_S) f'(tau) / duration_s``, ``f'(tau) = 30 tau^2 (1 - tau)^2`` (zero
+  before the onset and after the end: the hand should be at rest there), with the weight
+  ``tracking_velocity_s2`` in s^2 (eq. (32) weighs the final velocity by gamma2 = 0.005 s^2).
 - **Effort** ``C_effort = mean_t sum_i z_i(t)^2`` (dimensionless): the squared muscle
   excitations summed over the 9 muscles and averaged over the execution steps (every step, as
   the execution network computes them). ``w_effort`` (``effort_m2``) is in m^2.
@@ -46,7 +50,7 @@ import torch
 
 from .config import register
 
-__all__ = ["TrajectoryCost", "minimum_jerk_reference"]
+__all__ = ["TrajectoryCost", "minimum_jerk_reference", "minimum_jerk_reference_velocity"]
 
 
 def _weight(name: str, v) -> float:
@@ -76,6 +80,20 @@ def minimum_jerk_reference(
     return start + frac[:, None, None] * (targets - start)
 
 
+def minimum_jerk_reference_velocity(
+    time_s: torch.Tensor,
+    start: torch.Tensor,
+    targets: torch.Tensor,
+    duration_s: float,
+    onset_s: float = 0.0,
+) -> torch.Tensor:
+    """The velocity of ``minimum_jerk_reference``: (S, batch, 2), m/s (0 outside the movement)."""
+    tau = (time_s - onset_s) / duration_s
+    inside = (tau >= 0) & (tau <= 1)
+    rate = torch.where(inside, 30.0 * tau**2 * (1.0 - tau) ** 2, torch.zeros_like(tau))
+    return (rate / duration_s)[:, None, None] * (targets - start)
+
+
 @register
 @dataclass(frozen=True)
 class TrajectoryCost:
@@ -89,6 +107,8 @@ class TrajectoryCost:
         duration_s: duration of the reference movement, s; with ``onset_s`` it must end within
             the execution (0.27 s).
         onset_s: when the reference starts to move, s after the start of the execution.
+        tracking_velocity_s2: weight of the mean squared distance of the hand velocity from the
+            reference's, s^2 (0: positions only).
         effort_m2: weight of the mean summed squared excitation, m^2.
         jerk_s6: weight of the mean squared hand jerk, s^6.
         sample_every_steps: plant steps between the hand samples of the tracking and jerk
@@ -98,17 +118,19 @@ class TrajectoryCost:
     tracking: float = 1.0
     duration_s: float = 0.2
     onset_s: float = 0.02
+    tracking_velocity_s2: float = 0.0
     effort_m2: float = 0.0
     jerk_s6: float = 0.0
     sample_every_steps: int = 10
 
     def __post_init__(self) -> None:
-        for name in ("tracking", "effort_m2", "jerk_s6", "onset_s"):
+        for name in ("tracking", "tracking_velocity_s2", "effort_m2", "jerk_s6", "onset_s"):
             object.__setattr__(self, name, _weight(name, getattr(self, name)))
-        if not (self.tracking > 0 or self.effort_m2 > 0 or self.jerk_s6 > 0):
+        weights = (self.tracking, self.tracking_velocity_s2, self.effort_m2, self.jerk_s6)
+        if not any(w > 0 for w in weights):
             raise ValueError(
-                "a TrajectoryCost needs a positive weight (tracking, effort_m2 or jerk_s6); "
-                "use trajectory=None for eq. (32) alone"
+                "a TrajectoryCost needs a positive weight (tracking, tracking_velocity_s2, "
+                "effort_m2 or jerk_s6); use trajectory=None for eq. (32) alone"
             )
         d = self.duration_s
         if isinstance(d, bool) or not isinstance(d, int | float) or not (0 < d < math.inf):
@@ -135,8 +157,8 @@ class TrajectoryCost:
 
     @property
     def has_residuals(self) -> bool:
-        """Whether tracking or jerk is weighted (the terms that need hand samples)."""
-        return self.tracking > 0 or self.jerk_s6 > 0
+        """Whether a term that needs hand samples (tracking, velocity, jerk) is weighted."""
+        return self.tracking > 0 or self.tracking_velocity_s2 > 0 or self.jerk_s6 > 0
 
     def residuals(
         self,
@@ -146,7 +168,7 @@ class TrajectoryCost:
         start: torch.Tensor,
         targets: torch.Tensor,
     ) -> torch.Tensor:
-        """Residuals r (batch, R), m, with ``sum r^2 = w_track C_track + w_jerk C_jerk``.
+        """Residuals r (batch, R), m: ``sum r^2 = w_track C_track + w_vel C_vel + w_jerk C_jerk``.
 
         Args:
             time_s: (S,) sample times, s; sample 0 is the start of the execution.
@@ -157,6 +179,7 @@ class TrajectoryCost:
 
         Returns:
             ``[sqrt(w_track / K) (p - p_ref)]`` for samples 1..K, then
+            ``[sqrt(w_vel / K) (v - v_ref)]`` for the same samples, then
             ``[sqrt(w_jerk / (K - 1)) j]`` for the interior samples, flattened per reach (terms
             of zero weight left out).
         """
@@ -168,6 +191,12 @@ class TrajectoryCost:
             ref = minimum_jerk_reference(time_s[1:], start, targets, self.duration_s, self.onset_s)
             w = math.sqrt(self.tracking / (S - 1))
             parts.append((w * (hand_pos[1:] - ref)).permute(1, 0, 2).reshape(B, -1))
+        if self.tracking_velocity_s2 > 0:
+            ref = minimum_jerk_reference_velocity(
+                time_s[1:], start, targets, self.duration_s, self.onset_s
+            )
+            w = math.sqrt(self.tracking_velocity_s2 / (S - 1))
+            parts.append((w * (hand_vel[1:] - ref)).permute(1, 0, 2).reshape(B, -1))
         if self.jerk_s6 > 0:
             h = time_s[1:] - time_s[:-1]  # (S - 1,); the last interval may be shorter
             acc = (hand_vel[1:] - hand_vel[:-1]) / h[:, None, None]  # at the mid-intervals

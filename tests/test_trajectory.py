@@ -17,7 +17,11 @@ from neuromotor.plant.sampled import rollout_sampled, sample_steps
 from neuromotor.rollout import Reacher
 from neuromotor.task import CenterOutTask
 from neuromotor.training import TrainingConfig
-from neuromotor.trajectory import TrajectoryCost, minimum_jerk_reference
+from neuromotor.trajectory import (
+    TrajectoryCost,
+    minimum_jerk_reference,
+    minimum_jerk_reference_velocity,
+)
 
 F64 = torch.float64
 
@@ -52,6 +56,27 @@ def test_tracking_residuals_are_the_mean_squared_deviation():
     r = cost.residuals(t, pos, torch.zeros_like(pos), start, targets)
     assert r.shape == (1, 10)
     assert float((r**2).sum()) == pytest.approx(2.0 * 0.003**2)
+
+
+def test_velocity_residuals_against_the_reference_velocity():
+    cost = TrajectoryCost(tracking=0.0, tracking_velocity_s2=0.005, duration_s=0.1, onset_s=0.01)
+    t = torch.arange(13, dtype=F64) * 0.01
+    start = torch.zeros(2, dtype=F64)
+    targets = torch.tensor([[0.1, 0.05]], dtype=F64)
+    v_ref = minimum_jerk_reference_velocity(t, start, targets, 0.1, 0.01)
+    assert torch.equal(v_ref[:2], torch.zeros_like(v_ref[:2]))  # at rest before the onset
+    assert torch.equal(v_ref[-1], torch.zeros_like(v_ref[-1]))  # and after the end
+    # the derivative of the reference position
+    fine = torch.linspace(0.0, 0.12, 12001, dtype=F64)
+    p = minimum_jerk_reference(fine, start, targets, 0.1, 0.01)
+    dp = torch.gradient(p[:, 0, 0], spacing=(fine,))[0]
+    v_fine = minimum_jerk_reference_velocity(fine, start, targets, 0.1, 0.01)[:, 0, 0]
+    assert torch.allclose(dp[1:-1], v_fine[1:-1], atol=1e-5)
+    pos = minimum_jerk_reference(t, start, targets, 0.1, 0.01)
+    r = cost.residuals(t, pos, v_ref, start, targets)
+    assert r.shape == (1, 24) and float(r.abs().max()) < 1e-15
+    r = cost.residuals(t, pos, v_ref + torch.tensor([0.02, 0.0], dtype=F64), start, targets)
+    assert float((r**2).sum()) == pytest.approx(0.005 * 0.02**2)
 
 
 def test_jerk_residuals_are_exact_for_a_cubic_path():

@@ -9,6 +9,7 @@ from . import (
     execution_floor,
     fault_tolerance,
     generalization,
+    human_like,
     learner_comparison,
     motion_learning,
     network_comparison,
@@ -23,6 +24,7 @@ EXPERIMENTS = (
     execution_floor,
     network_comparison,
     learner_comparison,
+    human_like,
 )
 """The experiments in the order they run: the comparisons' training runs go last, so that with
 worker processes they train while the main process runs the analyses of the main runs."""
@@ -32,6 +34,7 @@ __all__ = [
     "execution_floor",
     "fault_tolerance",
     "generalization",
+    "human_like",
     "learner_comparison",
     "motion_learning",
     "network_comparison",

@@ -54,30 +54,34 @@ class HumanLikeSettings:
     """What the human-like step runs.
 
     Attributes:
-        seeds: training seeds of the human-like runs (each about 15 min on one thread); the
-            measures of the eq. (32) runs use every seed of the reproduction.
+        seeds: training seeds of the human-like runs (each about 15 min on one thread), among
+            the reproduction's seeds (None: its first seed); the measures of the eq. (32) runs
+            use every seed of the reproduction.
         episodes: budget of each human-like run (None: the preset's).
+        eval_every: episodes between its noise-free evaluations (None: the preset's).
         floor_seeds: seeds whose execution network's floor under the human-like task is
-            measured (before training).
+            measured before training (None: the first seed of the reproduction).
         floor_iterations: Levenberg-Marquardt iterations of that floor (0: skip it).
         new_targets: targets drawn inside the circle, as for Fig. 8.
         iterations: CMA-ES iterations of the generalization search.
         popsize: CMA-ES candidates per target and iteration.
     """
 
-    seeds: tuple[int, ...] = (0,)
+    seeds: tuple[int, ...] | None = None
     episodes: int | None = None
-    floor_seeds: tuple[int, ...] = (0,)
+    eval_every: int | None = None
+    floor_seeds: tuple[int, ...] | None = None
     floor_iterations: int = 30
     new_targets: int = 40
     iterations: int = 10
     popsize: int = 10
 
     def __post_init__(self) -> None:
-        for s in (*self.seeds, *self.floor_seeds):
+        for s in (*(self.seeds or ()), *(self.floor_seeds or ())):
             check_int("seed", s, 0)
-        if self.episodes is not None:
-            check_int("episodes", self.episodes, 1)
+        for name in ("episodes", "eval_every"):
+            if getattr(self, name) is not None:
+                check_int(name, getattr(self, name), 1)
         check_int("floor_iterations", self.floor_iterations, 0)
         check_int("new_targets", self.new_targets, 1)
         check_int("iterations", self.iterations, 1)
@@ -85,7 +89,10 @@ class HumanLikeSettings:
 
     @classmethod
     def quick(cls) -> HumanLikeSettings:
-        return cls(episodes=5_200, floor_iterations=1, new_targets=8, iterations=2)
+        return cls(
+            episodes=1_040, eval_every=520, floor_iterations=1, new_targets=4, iterations=2,
+            popsize=4,
+        )  # fmt: skip
 
 
 Settings = HumanLikeSettings
@@ -97,9 +104,7 @@ def config(ctx: Context, seed: int):
     from ..training import TrainingConfig
 
     s = ctx.settings.human_like
-    changes = {} if s.episodes is None else {"episodes": s.episodes}
-    if ctx.settings.learning.episodes < 100_000:  # a quick reproduction: evaluate often
-        changes["eval_every"] = ctx.settings.learning.eval_every
+    changes = {k: getattr(s, k) for k in ("episodes", "eval_every") if getattr(s, k) is not None}
     return TrainingConfig.human_like(seed=seed, compile_plant=ctx.settings.compile_plant, **changes)
 
 
@@ -107,8 +112,20 @@ def folder(seed: int) -> str:
     return f"human/np-human-seed{seed}"
 
 
+def seeds(ctx: Context, floor: bool = False) -> tuple[int, ...]:
+    """The human-like training seeds (or the floor's), checked against the reproduction's."""
+    s = ctx.settings.human_like
+    chosen = (s.floor_seeds if floor else s.seeds) or ctx.seeds[:1]
+    if not floor and not set(chosen) <= set(ctx.seeds):
+        raise ValueError(
+            f"human_like.seeds {list(chosen)} must be among the reproduction's seeds "
+            f"{list(ctx.seeds)} (their eq. (32) runs are the comparison)"
+        )
+    return tuple(chosen)
+
+
 def jobs(ctx: Context) -> list:
-    return [(folder(seed), config(ctx, seed)) for seed in ctx.settings.human_like.seeds]
+    return [(folder(seed), config(ctx, seed)) for seed in seeds(ctx)]
 
 
 def _measure_run(run_dir: Path) -> dict:
@@ -173,19 +190,20 @@ def run(ctx: Context) -> dict:
     paper = {seed: _keys(_measure_run(ctx.main_run(seed))) for seed in ctx.seeds}
     paper_new = {
         seed: _keys(_search(ctx, f"paper-inside-seed{seed}", ctx.main_run(seed), targets, seed))
-        for seed in s.seeds
+        for seed in seeds(ctx)
     }
-    floors = {seed: _floor(ctx, seed) for seed in s.floor_seeds} if s.floor_iterations else {}
-    runs = {seed: ctx.train(f, c) for seed, (f, c) in zip(s.seeds, jobs(ctx), strict=True)}
-    human = {seed: _keys(runs[seed]) for seed in s.seeds}
-    for seed in s.seeds:
+    floor_seeds = seeds(ctx, floor=True) if s.floor_iterations else ()
+    floors = {seed: _floor(ctx, seed) for seed in floor_seeds}
+    runs = {seed: ctx.train(f, c) for seed, (f, c) in zip(seeds(ctx), jobs(ctx), strict=True)}
+    human = {seed: _keys(runs[seed]) for seed in seeds(ctx)}
+    for seed in seeds(ctx):
         human[seed]["train_time_min"] = runs[seed]["wall_time_s"] / 60.0
         human[seed]["episodes"] = runs[seed]["episodes"]
     human_new = {
         seed: _keys(_search(ctx, f"human-inside-seed{seed}", ctx.out / folder(seed), targets, seed))
-        for seed in s.seeds
+        for seed in seeds(ctx)
     }
-    _figures(ctx, s.seeds)
+    _figures(ctx, seeds(ctx))
     out = {
         "paper": paper,
         "paper_new_targets": paper_new,
