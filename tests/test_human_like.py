@@ -133,3 +133,23 @@ def test_settings_are_checked():
         human_like.Settings(floor_iterations=-1)
     with pytest.raises(ValueError, match="popsize"):
         human_like.Settings(popsize=1)
+
+
+def test_figures_are_written(tmp_path):
+    import numpy as np
+
+    from neuromotor.analysis.reach import minimum_jerk_fraction, minimum_jerk_speed
+    from neuromotor.plotting.reach import plot_reaches_side_by_side, plot_speed_profiles
+
+    t = np.linspace(0, 0.27, 271)
+    tau = torch.tensor((t - 0.02) / 0.2)
+    angles = np.arange(8) * np.pi / 4
+    start = np.array([0.3, 0.1])
+    targets = start + 0.14 * np.stack([np.cos(angles), np.sin(angles)], -1)
+    frac = minimum_jerk_fraction(tau).numpy()
+    paths = start + frac[:, None, None] * (targets - start)
+    speed = np.repeat((minimum_jerk_speed(tau).numpy() * 0.14 / 0.2)[:, None], 8, 1)
+    names = list("ABCDEFGH")
+    plot_reaches_side_by_side({"a": paths, "b": paths}, targets, start, names, tmp_path / "r.png")
+    plot_speed_profiles(t, {"a": speed, "b": 0.9 * speed}, names, tmp_path / "s.png")
+    assert (tmp_path / "r.png").stat().st_size > 1000 and (tmp_path / "s.png").stat().st_size > 1000

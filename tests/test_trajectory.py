@@ -226,3 +226,23 @@ def test_cli_task_preset(capsys):
     assert json.loads(capsys.readouterr().out)["task"]["trajectory"]["duration_s"] == 0.18
     assert main(["train", "--task", "robot", "--show-config"]) == 2
     assert "invalid choice" in capsys.readouterr().err
+
+
+def test_node_perturbation_follows_the_loss_equivalent_error(arm64):
+    from neuromotor.learning.node_perturbation import NodePerturbation, NodePerturbationConfig
+    from neuromotor.networks import PreparationRNN
+
+    plain, costly = _reachers(arm64, TrajectoryCost(duration_s=0.04, onset_s=0.0), steps=50)
+    cfg = NodePerturbationConfig(noise_draws=2, sigma_reference_mm=10.0)
+    for reacher, with_costs in ((plain, False), (costly, True)):
+        prep = PreparationRNN(generator=3, dtype=F64)
+        targets = reacher.task.targets(dtype=F64)[:2]
+        learner = NodePerturbation(cfg, prep, reacher, targets, torch.Generator().manual_seed(0))
+        info = learner.step(0.0)
+        endpoint = info["noise_free_error_mm"]
+        if with_costs:  # sqrt(L / gamma1) in mm, trajectory terms included
+            want = torch.sqrt(info["noise_free_loss"]) / 1e-3
+            assert bool((want > endpoint).all())
+        else:
+            want = endpoint
+        assert torch.allclose(learner.last_error_mm, want, rtol=1e-12)

@@ -271,7 +271,8 @@ def measures_table(r: dict) -> str:
         if not vals:
             return "-"
         per = ", ".join(format(v, f) for v in vals)
-        return f"{format(float(np.mean(vals)), f)} ({per})" if len(vals) > 1 else per
+        mean = format(float(np.mean(vals)), ".1f" if f == "d" else f)
+        return f"{mean} ({per})" if len(vals) > 1 else per
 
     lines = [
         "| measure | eq. (32) alone | with trajectory costs | goal |",

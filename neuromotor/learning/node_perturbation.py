@@ -36,7 +36,10 @@ error at the previous update. The hand displacement a noise draw causes is propo
 (about 9 mm at sigma = 0.1 for a trained network); once it exceeds the error left, the reward
 differences are dominated by terms beyond first order and the estimate gets noisy, so a fixed
 sigma that explores well early stalls late. Per-episode sigmas keep the estimate unbiased: each
-episode's eligibility is divided by its own ``sigma_b^2``.
+episode's eligibility is divided by its own ``sigma_b^2``. For a task with trajectory costs
+(``CenterOutTask.trajectory``) ``err_k`` is the loss-equivalent error ``sqrt(L_k / gamma1)``
+(mm) of the noise-free reach instead, and so for the error-scaled step, the draws shared by
+error and the divergence guard: there the endpoint error is no longer what is left to learn.
 
 Steps: with the eligibility scaled to the gradient's units,
 ``g = -mean_b (R_b - R0_b) e_b gain / (sigma_b^2 dt/tau)`` is an estimate of ``dL/dW`` (first
@@ -505,7 +508,7 @@ class NodePerturbation:
             ``sigma``, ``step_norm``.
         """
         e, info = self._batch(progress, gradient=not isinstance(self.config.step, PlainStep))
-        err = info["noise_free_error_mm"]
+        err = info.get("control_error_mm", info["noise_free_error_mm"])
         if self._diverged(err):
             info["step_norm"] = 0.0  # back to the best weights; this batch's estimate is stale
             info["reset"] = True
@@ -610,13 +613,16 @@ class NodePerturbation:
                 draws = torch.bincount(tgt, minlength=n).to(adv)[tgt]
                 w[:n_noisy] = -adv * gain / (n * draws * sig_k[tgt] ** 2)
         e = eligibility(noise, x_p, u, w)
-        return e, {
+        info = {
             "episodes": len(idx),
             "loss": float(loss[:n_noisy].mean()),
             "noise_free_loss": noise_free,
             "noise_free_error_mm": noise_free_mm,
             "sigma": float(sig_k.mean()),
         }
+        if noise_free is not None and self.reacher.task.trajectory is not None:
+            info["control_error_mm"] = _loss_error_mm(noise_free, self.reacher.task.gamma1)
+        return e, info
 
     def _update_running(self, tgt: torch.Tensor, R: torch.Tensor) -> None:
         a = self.config.baseline.alpha_trace
@@ -744,6 +750,17 @@ class NodePerturbation:
             )
         except (KeyError, TypeError, RuntimeError, AttributeError) as exc:
             raise ValueError(f"node-perturbation state does not fit this learner: {exc}") from exc
+
+
+def _loss_error_mm(loss: torch.Tensor, gamma1: float) -> torch.Tensor:
+    """``sqrt(L / gamma1)`` in mm: the error that a task's loss L (m^2) is worth.
+
+    With trajectory costs the endpoint error no longer measures what is left to learn, so the
+    error-scaled noise, the error-scaled step, the draws shared by error and the divergence guard
+    follow this loss-equivalent error instead (for eq. (32) alone it is the endpoint error with
+    the final speed folded in, and the endpoint error is kept).
+    """
+    return torch.sqrt(loss.clamp_min(0) / gamma1) / 1e-3
 
 
 def _norm(tensors) -> float:
