@@ -20,7 +20,8 @@ the reported error is the final position error of the loss-optimal candidate. Na
 CMA-ES in the whole plane), `SearchSettings.paper_bounded` (the same inside the learned
 coordinates' box) and the defaults (`SearchSettings()`).
 
-Output ``out_dir/results.json`` (see `generalize` for the fields) and, unless ``figures=False``,
+Output ``out_dir/results.json`` (see `generalize` for the fields), ``reaches.pt`` (the final
+reaches: time, hand positions and velocities, targets) and, unless ``figures=False``,
 ``fig8_trajectories.png`` (final reaches), ``fig9_latent.png`` (the targets' latent coordinates
 beside the learned ones), ``loss_per_iteration.png`` and, with a library, ``library_map.png``.
 """
@@ -36,7 +37,7 @@ from pathlib import Path
 
 import torch
 
-from ..config import register
+from ..config import encode, register
 from ..plant.arm import fast_compile_options
 from ..training import Setup, load_trained
 from .gradient import SEARCH_METHODS, search_method
@@ -56,9 +57,12 @@ __all__ = [
     "parse_basis",
     "search_box",
     "open_library",
+    "REACHES",
 ]
 
 RESULTS = "results.json"
+REACHES = "reaches.pt"
+"""The final reaches (time, hand positions and velocities, targets) as tensors."""
 BASES = {"all": "ABCDEFGH", "A,C,E,G": "ACEG", "B,D,F,H": "BDFH"}
 """Named bases of learned targets: the paper's 8 and its two sets of 4 (Fig. 11)."""
 INITS = ("library", "idw", "mean", "random")
@@ -502,7 +506,11 @@ def generalize(
         ``final_speed_mps``, ``final_loss`` (m^2), ``best_loss_per_iteration`` (best so far after
         each iteration, m^2), ``best_error_mm_per_iteration``, ``w_star``, ``mu0``,
         ``evaluations``), ``mean_error_mm``, ``std_error_mm`` (population std),
-        ``median_error_mm``, ``max_error_mm``, ``mean_final_speed_mps``,
+        ``median_error_mm``, ``max_error_mm``, ``mean_final_speed_mps``, the reach measures of
+        the final reaches (``analysis.reach``: per target ``linearity``, ``speed_profile_r2``,
+        ``speed_peaks``, ``final_speed_mps``, also in ``targets``; ``mean_linearity``,
+        ``mean_speed_profile_r2``, ``reach_summary``), ``trajectory`` (the task's trajectory
+        costs, which the search minimizes with eq. (32), or None),
         ``mean_best_loss_per_iteration``, ``mean_error_mm_per_iteration``, ``wall_time_s`` (the
         search with the library's sweep, without loading), ``sweep_time_s``, ``total_time_s``,
         ``rollouts`` (rollout-equivalents of the search), ``sweep_rollouts``,
@@ -556,11 +564,22 @@ def generalize(
     final_err, final_speed = best.error_mm, best.hand_vel.norm(dim=-1)
     best_so_far = result.best_loss_so_far  # (iterations, m)
     search_rollouts = found["search_rollouts"]
+    from ..analysis.reach import measure_trajectory
+
+    with torch.no_grad(), setup.arm.eager():  # one more batch size: not worth compiling
+        x_best, goal = problem.decode_rows(result.w_best, torch.arange(m))
+        reach = setup.reacher.reach(x_best)  # recorded: the measures, the figures and REACHES
+    start = setup.task.start_hand(dtype=reach.trajectory.hand_position_m.dtype).to(goal.device)
+    measures = measure_trajectory(reach.trajectory, goal, start)
+    per_reach = measures.per_reach()
     per_target = [
         {
             "target_m": targets[j].tolist(),
             "final_error_mm": float(final_err[j]),
             "final_speed_mps": float(final_speed[j]),
+            "linearity": per_reach["linearity"][j],
+            "speed_profile_r2": per_reach["speed_profile_r2"][j],
+            "speed_peaks": per_reach["speed_peaks"][j],
             "final_loss": float(best.loss[j]),
             "best_loss_per_iteration": best_so_far[:, j].tolist(),
             "best_error_mm_per_iteration": errors_per_it[:, j].tolist(),
@@ -601,9 +620,22 @@ def generalize(
         "library_size_after": 0 if lib is None else lib.size,
         "library_sources": {} if lib is None else {s: lib.count(s) for s in SOURCES},
         "latent": _latent_summary(run),
+        **measures.metrics(),
+        "final_speed_mps": per_reach["final_speed_mps"],
+        "trajectory": None if setup.task.trajectory is None else encode(setup.task.trajectory),
     }
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    tr = reach.trajectory
+    torch.save(
+        {
+            "time_s": tr.time_s.cpu(),
+            "hand_position_m": tr.hand_position_m.cpu(),
+            "hand_velocity_mps": tr.hand_velocity_mps.cpu(),
+            "targets_m": targets.cpu(),
+        },
+        out_dir / REACHES,
+    )
     if figures:
         _write_figures(run, result, targets, out, out_dir, lib)
     out["total_time_s"] = time.perf_counter() - t_start
