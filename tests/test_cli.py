@@ -100,7 +100,10 @@ def test_train_tiny_run(tmp_path, capsys):
     args += ["--set", "compile_plant=false", "--set", "floor_iterations=0"]
     rc, captured = _call([*args, "--no-progress"], capsys)
     assert rc == 0, captured.err
-    assert "method=bptt network=two-rnn seed=1 episodes=8 threads=1" in captured.out
+    assert (
+        "method=bptt network=two-rnn task=paper seed=1 episodes=8 threads=1 device=cpu"
+        in captured.out
+    )
     summary = json.loads(captured.out.strip().splitlines()[-1])
     metrics = json.loads((out / "metrics.json").read_text())
     assert summary["seed"] == 1 and summary["episodes"] == metrics["episodes"] == 8

@@ -27,7 +27,7 @@ def human_run(tmp_path_factory):
         episodes=48,
         eval_every=24,
         seed=1,
-        floor_iterations=1,
+        floor_iterations=2,  # the first evaluates the learned states, the second a step
         compile_plant=False,
     )
     return config, out, train(config, out, progress=False, figures=False)
