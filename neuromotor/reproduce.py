@@ -246,7 +246,8 @@ def reproduce(
         for i, m in enumerate(EXPERIMENTS, 1):
             log(f"[{i}/{len(EXPERIMENTS)}] {m.TITLE}")
             ts = time.perf_counter()
-            ctx.results[m.NAME] = m.run(ctx)
+            # as JSON holds it (string keys, lists): a rerun that reads it back sees the same
+            ctx.results[m.NAME] = json.loads(json.dumps(m.run(ctx)))
             timings[m.TITLE] = time.perf_counter() - ts
     finally:
         if pool is not None:

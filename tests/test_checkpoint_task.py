@@ -78,7 +78,10 @@ def test_generalize_spans_the_runs_learned_targets(run, tmp_path):
     out, p_S, targets = run
     csv = tmp_path / "t.csv"
     csv.write_text("angle_deg,radius_m\n30,0.03\n")
-    r = generalize(out, csv, tmp_path / "gen", iterations=1, popsize=2, figures=False)
+    # three learned states: a latent space of rho <= 2 for the library and the gradient search
+    r = generalize(
+        out, csv, tmp_path / "gen", iterations=1, popsize=2, latent_dim=2, sweep=16, figures=False
+    )
     assert r["latent"]["basis"] == ["A", "B", "C"]
     torch.testing.assert_close(
         torch.tensor(r["latent"]["basis_targets_m"], dtype=torch.float64),
@@ -86,7 +89,7 @@ def test_generalize_spans_the_runs_learned_targets(run, tmp_path):
         rtol=0,
         atol=1e-7,
     )
-    want = p_S + 0.03 * torch.tensor([0.5**0.5 * 3**0.5, 0.5], dtype=torch.float64)
+    want = p_S + 0.03 * torch.tensor([3**0.5 / 2, 0.5], dtype=torch.float64)  # 30 deg
     torch.testing.assert_close(
         torch.tensor(r["targets"][0]["target_m"], dtype=torch.float64), want, rtol=0, atol=1e-9
     )
@@ -117,4 +120,6 @@ def test_the_reproductions_evaluation_uses_the_runs_start(run, tmp_path):
     r = untrained_targets.run(ctx)
     res = json.loads((tmp_path / "fig6" / "seed0.json").read_text())
     d = torch.tensor(res["targets_m"], dtype=torch.float64) - p_S
-    assert d.norm(dim=-1).tolist() == pytest.approx([0.14] * r["n_targets"], abs=1e-9)
+    # the targets are in the run's float32 (ulp 1.5e-8 m at 0.14 m; measured up to 2.6e-8 m); a
+    # wrong start would put them millimetres off the circle
+    assert d.norm(dim=-1).tolist() == pytest.approx([0.14] * r["n_targets"], abs=1e-7)

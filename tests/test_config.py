@@ -285,6 +285,7 @@ def test_every_field_of_training_config_is_reachable_by_set(capsys):
             '"step": {"type": "PlainStep"}, "draws_by_error": false}'
         ],
         "bptt": ["learner=BPTTConfig"],
+        "trajectory costs": ["task.trajectory=TrajectoryCost"],
     }
     wanted = _leaf_keys(TrainingConfig)
     reached = set()

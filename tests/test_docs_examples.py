@@ -94,16 +94,19 @@ QUOTED = {
             ),
         ),
         ("# (8, 200): the initial states", lambda ns: ns["x_e0"].shape == (8, 200)),
-        # measured: 15.5 to 320 mm over A-H
+        # measured: 90.3 to 318.8 mm over A-H (PreparationRNN() takes PreparationInit.default())
         (
-            "# untrained: tens to hundreds of mm",
-            lambda ns: 10.0 <= _hand_errors_mm(ns).min() and _hand_errors_mm(ns).max() < 1000.0,
+            "# untrained: 90 to 320 mm",
+            lambda ns: (
+                _close(float(_hand_errors_mm(ns).min()), 90, 2)
+                and _close(float(_hand_errors_mm(ns).max()), 320, 5)
+            ),
         ),
     ],
     "docs/learning.md": [
         # measured: 298.5 mm (seed 0; seeds 1 and 2 give 251 and 144 mm)
         (
-            "# untrained: ~300 mm",
+            "# untrained: a few hundred mm",
             lambda ns: _close(ns["noise_free_evaluation"](ns["setup"])["mean_error_mm"], 300, 30),
         ),
     ],

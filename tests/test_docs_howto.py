@@ -180,7 +180,7 @@ def test_howto_claims(tmp_path, monkeypatch, capsys):
     # without CUDA, --device cuda stops with exit status 2 and says so
     if not torch.cuda.is_available():
         assert main(["reproduce", "--device", "cuda", "--out", "gpu"]) == 2
-        assert "CUDA" in capsys.readouterr().err and not Path("gpu").exists()
+        assert "no cuda device is available" in capsys.readouterr().err and not Path("gpu").exists()
 
 
 @pytest.mark.slow

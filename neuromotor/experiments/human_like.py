@@ -164,8 +164,11 @@ def _search(ctx: Context, name: str, checkpoint: Path, targets: Path, seed: int)
     d = ctx.out / "human" / name
     if (d / RESULTS).exists():
         return json.loads((d / RESULTS).read_text())
-    return generalize(checkpoint, targets, d, iterations=s.iterations, popsize=s.popsize,
-                      seed=seed, device=ctx.device)  # fmt: skip
+    # CMA-ES scores candidates by the task's whole loss (the gradient search fits eq. (32)'s
+    # four residuals only), from the library's first guess in the plane
+    return generalize(checkpoint, targets, d, method="cmaes", init="library", latent_dim=2,
+                      iterations=s.iterations, popsize=s.popsize, seed=seed,
+                      device=ctx.device)  # fmt: skip
 
 
 def _keys(r: dict) -> dict:

@@ -44,6 +44,9 @@ automatic differentiation falls into slow paths for every operation that mixes a
 tensor, which the plant does at every step."""
 
 
+FIELDS = tuple(Outcome.__dataclass_fields__)  # trajectory_loss is None for eq. (32) alone
+
+
 def outcome_in_batches(
     reacher: Reacher, x_e0: torch.Tensor, targets: torch.Tensor, batch_rows: int | None = None
 ) -> Outcome:
@@ -63,9 +66,9 @@ def outcome_in_batches(
             x = torch.cat([x, x[:1].expand(batch_rows - k, -1)])
             t = torch.cat([t, t[:1].expand(batch_rows - k, -1)])
         o = reacher.outcome(x, t)
-        parts.append(Outcome(o.loss[:k], o.error_mm[:k], o.hand_pos[:k], o.hand_vel[:k]))
+        parts.append({f: getattr(o, f) for f in FIELDS})  # padded rows cut at the end
     return Outcome(
-        *(torch.cat([getattr(p, f) for p in parts]) for f in Outcome.__dataclass_fields__)
+        *(None if parts[0][f] is None else torch.cat([p[f] for p in parts])[:B] for f in FIELDS)
     )
 
 
