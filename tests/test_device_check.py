@@ -35,7 +35,7 @@ def test_device_check_runs_on_the_cpu(tmp_path):
     assert not [p for p in parts.values() if "error" in p]
     assert [e["batch"] for e in parts["plant"]["eager"]] == [1, 4]
     assert all(e["steps_per_s"] > 0 for e in parts["plant"]["eager"])
-    assert set(parts["training"]) == {"node-perturbation cpu", "bptt cpu"}
+    assert set(parts["training"]) == {"node-perturbation cpu", "bptt cpu", "wall_time_s"}
     assert parts["training"]["node-perturbation cpu"]["episodes_per_update"] == 24
     cmp = parts["device_vs_cpu"]
     assert cmp["episodes"] == 48 and cmp["mean_error_difference_mm"] == 0.0
