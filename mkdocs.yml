@@ -55,6 +55,7 @@ nav:
       - Motion learning (Figs. 4-7): experiments/motion_learning.md
       - Rapid generalization (Figs. 8-11): experiments/generalization.md
       - Fault tolerance (Fig. 12): experiments/fault_tolerance.md
+      - Human-like reaches: human_like.md
       - Results of a full run: results.md
   - Performance: performance.md
   - Sweeps, Ray and GPUs: scaling.md

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import shutil
 import sys
@@ -33,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))  # this checkout's neuromotor (eq. (32)'s weights, the measures table)
 DATA = ROOT / "docs" / "data" / "reproduction.json"
 OTHERS = ROOT / "docs" / "data" / "other_runs.json"
 PAGES = {
@@ -40,42 +42,67 @@ PAGES = {
     "docs/index.md": "docs",
     "docs/howto.md": "docs",
     "docs/experiments/fault_tolerance.md": "docs",
+    "docs/experiments/generalization.md": "docs",
+    "docs/human_like.md": "docs",
 }
 _BLOCK = re.compile(r"(<!-- generated:([\w-]+) -->)(.*?)(<!-- /generated:\2 -->)", re.S)
 
 FIG8_MM, LONG_MM, FIG4_MM, RHO_MARK = 0.75, 1.0, 1.60, -0.8
+DEFAULT_GOAL_MM, DEFAULT_SEED_MM = 0.6, 0.8  # the project's goal for the default search
+BPTT_GOAL_MM = 1.0  # the project's goal for BPTT's final error, every seed
 BASES = (("all", "8 learned states"), ("A,C,E,G", "A, C, E, G"), ("B,D,F,H", "B, D, F, H"))
 
 
 # ---------------------------------------------------------------------------- reading a run
 def load_run(run_dir: Path) -> dict:
-    """A run's ``summary.json``, with the per-seed checks the pages need added to its results."""
+    """A run's ``summary.json``, with what the pages need from the run's folders added.
+
+    Added to ``results["generalization"]``: per target set, the mean final speed of the plane's
+    optimum per seed (``plane_{set}["optimum_mean_final_speed_mps"]``, from each seed's
+    ``generalization/seed{s}/study.json``) and eq. (32)'s weights (``eq32_gamma``), from which
+    the pages price that speed in mm of position error.
+    """
     summary = json.loads((run_dir / "summary.json").read_text())
     g = summary["results"].get("generalization")
-    if g is not None and "idw_faster_every_seed" not in g:
-        g["idw_faster_every_seed"] = _idw_faster_every_seed(run_dir, summary)
+    if g is not None:
+        for name, speeds in _plane_speeds(run_dir, g).items():
+            g[f"plane_{name}"]["optimum_mean_final_speed_mps"] = speeds
+        g.setdefault("eq32_gamma", _eq32_gamma())
     return summary
 
 
-def _idw_faster_every_seed(run_dir: Path, summary: dict) -> bool | None:
-    """Fig. 10 per seed: the geometric-mean best loss of idw below random in iterations 1-5."""
-    seeds = summary["settings"]["seeds"]
-    it = summary["results"]["generalization"]["iterations"]
-    k = min(5, it)
-    verdicts = []
-    for s in seeds:
-        paths = [
-            run_dir / "generalization" / f"inside-{it}it-seed{s}" / "results.json",
-            run_dir / "generalization" / f"inside-random-seed{s}" / "results.json",
-        ]
-        if not all(p.exists() for p in paths):
-            return None
-        idw, rnd = (
-            np.exp(np.log(json.loads(p.read_text())["mean_best_loss_per_iteration"][:k]))
-            for p in paths
-        )
-        verdicts.append(bool(np.all(np.asarray(idw) < np.asarray(rnd))))
-    return all(verdicts)
+def _plane_speeds(run_dir: Path, g: dict) -> dict[str, list[float]]:
+    """Per target set, per seed: the mean final speed of the plane's optimum, m/s.
+
+    The optimum of a target is the rho-2 search with the lowest loss (``plane_optimum``'s
+    ``source`` indexes library + CMA-ES, the gradient search, and on the tuned set Fig. 11's
+    library search of the 8 states, the order of ``experiments.generalization``).
+    """
+    out: dict[str, list[float]] = {}
+    for name in ("tuned", "heldout"):
+        keys = [f"library_cmaes/{name}", f"gradient_rho2/{name}"]
+        keys += ["fig11_library/all"] if name == "tuned" else []
+        speeds = []
+        for s in g["seeds"]:
+            path = run_dir / "generalization" / f"seed{s}" / "study.json"
+            if not path.exists():
+                return {}
+            study = json.loads(path.read_text())
+            src = study["plane_optimum"][name]["source"]
+            v = [study["searches"][keys[k]]["final_speed_mps"][i] for i, k in enumerate(src)]
+            speeds.append(float(np.mean(v)))
+        out[name] = speeds
+    return out
+
+
+def _eq32_gamma() -> dict[str, float]:
+    """Eq. (32)'s weights of the default task, as the code has them."""
+    import dataclasses
+
+    from neuromotor.task import CenterOutTask
+
+    f = {x.name: x.default for x in dataclasses.fields(CenterOutTask)}
+    return {"gamma1": float(f["gamma1"]), "gamma2_s2": float(f["gamma2_s2"])}
 
 
 def load_data(path: Path = DATA) -> dict:
@@ -128,7 +155,12 @@ def _minutes(seconds: float) -> str:
 # ---------------------------------------------------------------------------- verdicts
 @dataclass
 class Verdict:
-    """One claim of the paper as measured: ``status`` is reproduced / not / deviation / none."""
+    """One claim as measured.
+
+    ``status``: for the paper's claims "reproduced", "not", "deviation" (holds only with a
+    documented deviation) or "none" (no mark in the paper); for the project's own goals beyond
+    the paper "met" or "unmet".
+    """
 
     key: str
     status: str
@@ -139,15 +171,25 @@ def _every(values, ok) -> bool:
     return all(ok(v) for v in values)
 
 
+def _seeds_note(n: int, seeds: list[int]) -> str:
+    """"per seed" when ``n`` seeds cover the run's, else "seed 0 only"."""
+    return "per seed" if n >= len(seeds) else f"seed {seeds[0]} only"
+
+
+def _by_seed(d: dict) -> list[dict]:
+    """The values of a dict keyed by seed ("0" or 0), in seed order."""
+    return [d[k] for k in sorted(d, key=int)]
+
+
 def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
-    """The paper's headline claims, each with its numbers and a verdict robust to ``others``.
+    """The paper's claims and the project's goals, each with its numbers and its verdict.
 
     A claim is "reproduced" when every seed meets the paper's mark, in this run, in the extra
     seeds of ``others`` (kind "seeds", merged into the per-seed numbers) and on the other
     machines of ``others`` (kind "machine"; a mean above the mark counts as failing: some seed
-    is above it). A claim measured on fewer seeds than the run has is not reproduced. "not"
-    otherwise; "deviation" for what holds only with a documented deviation; "none" where the
-    paper gives no mark.
+    is above it). A claim measured on fewer seeds than the run has is not reproduced. What holds
+    only with a documented deviation is "deviation" when it meets the mark in the same way, else
+    "not". The project's goals (not in the paper) are "met" on the same rule, else "unmet".
     """
     R = summary["results"]
     seeds = list(summary["settings"]["seeds"])
@@ -160,24 +202,21 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
         texts, oks = [], []
         for o in machines:
             if key in o:
-                texts.append(f"{fmt(o[key])} on {o['label']}")
+                texts.append(f"{fmt(o[key])} on {o['label']} ({o['code']})")
                 oks.append(ok(o[key]))
         return "".join(", " + t for t in texts), oks
 
-    def verdict(key, ok_here, oks, text):
-        out.append(Verdict(key, "reproduced" if ok_here and all(oks) else "not", text))
+    def verdict(key, ok, text, yes="reproduced", no="not"):
+        out.append(Verdict(key, yes if ok else no, text))
 
     if "learning" in R:
         e = R["learning"]["mean_error_mm_per_seed"]
         t, oks = on_machines(
-            "learning_mean_error_mm_per_seed",
-            _span,
-            lambda v: _every(v, lambda x: x <= FIG4_MM),
+            "learning_mean_error_mm_per_seed", _span, lambda v: _every(v, lambda x: x <= FIG4_MM)
         )
         verdict(
             "fig4",
-            _every(e, lambda x: x <= FIG4_MM),
-            oks,
+            _every(e, lambda x: x <= FIG4_MM) and all(oks),
             f"Fig. 4, the eight targets learned: {_span(e)} mm per seed{t}; paper "
             f"{FIG4_MM:.2f} ± 0.83 mm.",
         )
@@ -186,79 +225,19 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
         verdict(
             "fig7",
             ok,
-            [],
             "Fig. 7: two networks learn faster than one"
             + (", on every seed." if ok else " on some seeds only."),
         )
     G = R.get("generalization")
     if G:
-        it, long_it, nt = G["iterations"], G["long_iterations"], G["n_targets"]
-        ok = bool(G.get("idw_faster_every_seed"))
-        verdict(
-            "fig10",
-            ok,
-            [],
-            "Fig. 10: the inverse-distance start leads random starts in iterations 1-5"
-            + (", on every seed." if ok else " on some seeds only."),
-        )
-        e = G["short_mean_error_mm_per_seed"]
-        t, oks = on_machines(
-            "short_mean_error_mm", lambda v: f"{_mm(v)} mm mean", lambda v: v <= FIG8_MM
-        )
-        verdict(
-            "fig8",
-            _every(e, lambda x: x <= FIG8_MM),
-            oks,
-            f"Fig. 8, {nt} new targets after {it} iterations: {_span(e)} mm per seed{t}; paper "
-            f"{FIG8_MM} ± 0.67 mm.",
-        )
-        e = G["long_mean_error_mm_per_seed"]
-        t, oks = on_machines(
-            "long_mean_error_mm", lambda v: f"{_mm(v)} mm mean", lambda v: v < LONG_MM
-        )
-        verdict(
-            "fig8-long",
-            _every(e, lambda x: x < LONG_MM),
-            oks,
-            f"The same targets after {long_it} iterations: {_span(e)} mm per seed{t}; paper "
-            "below 1 mm.",
-        )
-        per_basis = {}
-        own = G.get("basis_mean_error_mm_by_training_seed")  # a run that searched every seed
-        for basis, _ in BASES:
-            d = {seeds[0]: G["basis_mean_error_mm"][basis]}
-            for o in [{"basis_mean_error_mm_by_training_seed": own}] if own else extra:
-                for s, v in o.get("basis_mean_error_mm_by_training_seed", {}).items():
-                    if basis in v:
-                        d[int(s)] = v[basis]
-            vals = [d[s] for s in sorted(d)]
-            oks = [o["basis_mean_error_mm"][basis] < LONG_MM for o in machines
-                   if basis in o.get("basis_mean_error_mm", {})]  # fmt: skip
-            per_basis[basis] = (vals, _every(vals, lambda x: x < LONG_MM) and all(oks), len(d))
-        vals, ok, k = per_basis["all"]
-        note = "per seed" if k >= len(seeds) else f"seed {seeds[0]} only"
-        verdict(
-            "fig11-8",
-            ok and k >= len(seeds),
-            [],
-            f"Fig. 11, latent space of the 8 learned states, {long_it} iterations: "
-            f"{_span(vals)} mm {note}; paper below 1 mm.",
-        )
-        four = [per_basis[b] for b in ("A,C,E,G", "B,D,F,H")]
-        note = "per seed" if min(x[2] for x in four) >= len(seeds) else f"seed {seeds[0]} only"
-        verdict(
-            "fig11-4",
-            all(x[1] and x[2] >= len(seeds) for x in four),
-            [],
-            f"Fig. 11, latent spaces of 4 learned states: A, C, E, G {_span(four[0][0])} mm, "
-            f"B, D, F, H {_span(four[1][0])} mm {note}; paper below 1 mm.",
-        )
+        _generalization_verdicts(G, seeds, on_machines, verdict)
     F = R.get("fault_tolerance")
     for g in ("linearized", "trajectory"):
         if not F or g not in F:
             continue
         rho = list(F[g]["spearman_rho"].values())
-        n_seeds = 1
+        here = [F[g]["training_seed"]]
+        from_others = []
         own = F[g].get("spearman_rho_by_training_seed")  # a run that analysed every seed
         sources = (
             [{"spearman_rho_by_training_seed": {k: {g: v} for k, v in own.items()}}]
@@ -267,47 +246,52 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
         )
         for o in sources:
             for s, d in o.get("spearman_rho_by_training_seed", {}).items():
-                if g in d and int(s) != F[g]["training_seed"]:
+                if g in d and int(s) not in here + from_others:
                     rho += list(d[g].values())
-                    n_seeds += 1
+                    (from_others if "code" in o else here).append(int(s))
+        n_seeds = len(here) + len(from_others)
         ok = _every(rho, lambda x: x <= RHO_MARK) and F[g]["grows_with_norm"]
         texts, oks = [], []
         for o in machines:
             for norm, v in o.get("spearman_rho", {}).get(g, {}).items():
-                texts.append(f"{v:.2f} at noise norm {float(norm):g} on {o['label']}")
+                texts.append(f"{v:.2f} at noise norm {float(norm):g} on {o['label']} ({o['code']})")
                 oks.append(v <= RHO_MARK)
-        seeds_txt = f"seeds {seeds[0]}-{seeds[0] + n_seeds - 1}" if n_seeds > 1 else "seed 0"
+        seeds_txt = "seed " + ", ".join(map(str, here))
+        if from_others:
+            codes = sorted({o["code"] for o in extra if "code" in o})
+            seeds_txt += f"; seeds {', '.join(map(str, from_others))} by {', '.join(codes)}"
+        ok = ok and n_seeds >= len(seeds)
         rho_txt = f"Spearman ρ {_rho_span(rho)} ({seeds_txt}, every noise norm)"
         if g == "linearized":
             verdict(
                 "fig12-paper",
-                ok and n_seeds >= 1,
-                oks,
+                ok and all(oks),
                 f"Fig. 12 with the paper's Gramian: {rho_txt}; the mark used here, as the paper "
                 f"gives no number, is ρ ≤ {RHO_MARK} at every norm.",
             )
         else:
             robust = ok and all(oks)
-            out.append(
-                Verdict(
-                    "fig12-reaches",
-                    "deviation",
-                    f"Fig. 12 with the Gramian linearized along the reaches: {rho_txt}"
-                    + (f", but {', '.join(texts)}" if texts and not all(oks) else "")
-                    + (": a yes everywhere." if robust else ": not a yes on every machine."),
-                )
+            verdict(
+                "fig12-reaches",
+                robust,
+                f"Fig. 12 with the Gramian linearized along the reaches: {rho_txt}"
+                + (f", {', '.join(texts)}" if texts else "")
+                + f"; mark ρ ≤ {RHO_MARK} at every norm.",
+                yes="deviation",
             )
     fl = R.get("floor")
     if fl:
         t2 = [v["mean_error_mm"] for v in fl.values() if v["init"] == "table2"]
         df = [v["mean_error_mm"] for v in fl.values() if v["init"] == "default"]
+        t2_seeds = sorted({v["seed"] for v in fl.values() if v["init"] == "table2"})
         out.append(
             Verdict(
                 "execution-network",
                 "deviation",
                 f"The execution network: with Table II as written, the best initial states reach "
-                f"A-H only to {_span(t2)} mm (seed 0); `ExecutionInit.default()` to "
-                f"{_floor_span(df)} mm. Every result above uses the default.",
+                f"A-H only to {_span(t2)} mm (seed {', '.join(map(str, t2_seeds))}); "
+                f"`ExecutionInit.default()` to {_floor_span(df)} mm. Every result above uses the "
+                "default.",
             )
         )
     out.append(
@@ -319,20 +303,172 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
             "written (`NodePerturbationConfig.paper()`).",
         )
     )
-    parts = []
-    U, B = R.get("untrained_targets"), R.get("bptt")
+    U = R.get("untrained_targets")
     if U:
-        parts.append(
-            f"Fig. 6, {U['n_targets']} untrained targets on the circle: "
-            f"{_mm(U['mean_error_mm'])} ± {_mm(U['std_error_mm'])} mm"
+        out.append(
+            Verdict(
+                "fig6",
+                "none",
+                f"Fig. 6, {U['n_targets']} untrained targets on the circle: "
+                f"{_mm(U['mean_error_mm'])} ± {_mm(U['std_error_mm'])} mm.",
+            )
         )
+    if G:
+        _default_search_verdict(G, seeds, verdict)
+    B = R.get("bptt")
     if B:
-        e = [m["mean_error_mm"] for m in B["BPTT"]]
-        t, _ = on_machines("bptt_mean_error_mm_per_seed", _span, lambda v: True)
-        parts.append(f"BPTT, the same network by gradients: {_span(e)} mm per seed{t}")
-    if parts:
-        out.append(Verdict("no-mark", "none", "; ".join(parts) + "."))
+        b = [m["final_error_mm"] for m in B["runs"]["BPTT"]]
+        n = [m["final_error_mm"] for m in B["runs"]["node perturbation"]]
+        ratio = B.get("ratio", {}).get("first_1mm_episode")
+        verdict(
+            "bptt",
+            len(b) >= len(seeds) and _every(b, lambda x: x <= BPTT_GOAL_MM),
+            f"BPTT, the same network trained by gradients "
+            f"({B['runs']['BPTT'][0]['episodes']} episodes): {_span(b)} mm "
+            f"{_seeds_note(len(b), seeds)}, node perturbation {_span(n)} mm"
+            + ("" if ratio is None else f"; episodes to 1 mm, median BPTT / node perturbation "
+               f"{ratio:.3f}")  # fmt: skip
+            + f"; goal ≤ {BPTT_GOAL_MM} mm on every seed.",
+            yes="met",
+            no="unmet",
+        )
+    H = R.get("human_like")
+    if H:
+        _human_like_verdicts(H, seeds, verdict)
     return out
+
+
+def _generalization_verdicts(G: dict, seeds: list[int], on_machines, verdict) -> None:
+    """Figs. 8, 10 and 11: the paper's pipeline as written, and in the box / from the library."""
+    it, long_it, nt = G["iterations"], G["long_iterations"], G["n_targets"]
+    ok = bool(G.get("idw_faster"))
+    verdict(
+        "fig10",
+        ok and len(G["seeds"]) >= len(seeds),
+        "Fig. 10: the inverse-distance start leads random starts in iterations 1-5"
+        + (", on every seed." if ok else " not on every seed and iteration."),
+    )
+
+    def fig8(key, what):
+        t, h = G[f"{key}_tuned"], G[f"{key}_heldout"]
+        e = t["per_seed_mm"]
+        return e, (
+            f"Fig. 8, {what}, {nt} new targets after {it} iterations: {_span(e)} mm "
+            f"{_seeds_note(len(e), seeds)} (held-out targets {_span(h['per_seed_mm'])})"
+        )
+
+    e, text = fig8("paper", "the paper's pipeline (eqs. 22-23, CMA-ES, rho 2, whole plane)")
+    verdict(
+        "fig8",
+        len(e) >= len(seeds) and _every(e, lambda x: x <= FIG8_MM),
+        f"{text}; paper {FIG8_MM} ± 0.67 mm.",
+    )
+    e, text = fig8("paper_bounded", "the same in the box of the learned states")
+    t, oks = on_machines(
+        "paper_bounded_mean_error_mm", lambda v: f"{_mm(v)} mm mean", lambda v: v <= FIG8_MM
+    )
+    verdict(
+        "fig8-box",
+        len(e) >= len(seeds) and _every(e, lambda x: x <= FIG8_MM) and all(oks),
+        f"{text}{t}; paper {FIG8_MM} ± 0.67 mm.",
+        yes="deviation",
+    )
+    for start, key, how in (
+        ("paper", "fig11_paper", "as in the paper (mean start, whole plane)"),
+        ("library", "fig11_library", "from the library start, in the box"),
+    ):
+        if key not in G:
+            continue
+        per = {b: v if isinstance(v, list) else [v] for b, v in G[key].items()}
+        n = min(len(v) for v in per.values())
+        yes = "reproduced" if start == "paper" else "deviation"
+        e8 = per["all"]
+        verdict(
+            f"fig11-8-{start}",
+            n >= len(seeds) and _every(e8, lambda x: x < LONG_MM),
+            f"Fig. 11 {how}, latent space of the 8 learned states, {long_it} iterations: "
+            f"{_span(e8)} mm {_seeds_note(n, seeds)}; paper below {LONG_MM:g} mm.",
+            yes=yes,
+        )
+        four = [per["A,C,E,G"], per["B,D,F,H"]]
+        verdict(
+            f"fig11-4-{start}",
+            n >= len(seeds) and all(_every(v, lambda x: x < LONG_MM) for v in four),
+            f"Fig. 11 {how}, latent spaces of 4 learned states: A, C, E, G {_span(four[0])} mm, "
+            f"B, D, F, H {_span(four[1])} mm {_seeds_note(n, seeds)}; paper below {LONG_MM:g} mm.",
+            yes=yes,
+        )
+
+
+def _default_search_verdict(G: dict, seeds: list[int], verdict) -> None:
+    """The default search against the project's goal (not in the paper)."""
+    d = G["defaults"]
+    t, h = G["default_tuned"], G["default_heldout"]
+    e, eh = t["per_seed_mm"], h["per_seed_mm"]
+
+    def ok(v):
+        return float(np.mean(v)) <= DEFAULT_GOAL_MM and _every(v, lambda x: x <= DEFAULT_SEED_MM)
+
+    verdict(
+        "default-search",
+        len(e) >= len(seeds) and ok(e) and ok(eh),
+        f"The default search ({d['init']} start, {d['method']} search, rho {d['latent_dim']}, "
+        f"{d['iterations']} iterations, {t['rollouts_per_target'][0]:.0f} rollouts per target), "
+        f"the {G['n_targets']} new targets of Fig. 8: {_span(e)} mm {_seeds_note(len(e), seeds)}, "
+        f"mean {_mm(t['mean_error_mm'])} mm; held-out targets {_span(eh)} mm, mean "
+        f"{_mm(h['mean_error_mm'])} mm; goal ≤ {DEFAULT_GOAL_MM} mm mean with every seed ≤ "
+        f"{DEFAULT_SEED_MM} mm, on both target sets.",
+        yes="met",
+        no="unmet",
+    )
+
+
+def _human_like_verdicts(H: dict, seeds: list[int], verdict) -> None:
+    """Human-like reaches against the project's goals (``H["goals"]``, not in the paper)."""
+    g = H["goals"]
+    runs, new = _by_seed(H["human"]), _by_seed(H["human_new_targets"])
+
+    def per(rs, key, f):
+        return ", ".join(format(r[key], f) for r in rs)
+
+    ok = len(runs) >= len(seeds) and all(
+        r["mean_linearity"] <= g["mean_linearity"]
+        and r["mean_speed_profile_r2"] >= g["mean_speed_profile_r2"]
+        and r["single_peak"] >= g["single_peak"]
+        and r["mean_error_mm"] <= g["mean_error_mm"]
+        and r["mean_final_speed_mps"] <= g["mean_final_speed_mps"]
+        for r in runs
+    )
+    verdict(
+        "human-like",
+        ok,
+        f"Human-like reaches to A-H, trained with the trajectory costs "
+        f"({_seeds_note(len(runs), seeds)}): linearity {per(runs, 'mean_linearity', '.3f')}, "
+        f"speed-profile R² {per(runs, 'mean_speed_profile_r2', '.2f')}, "
+        f"{per(runs, 'single_peak', 'd')} of 8 single-peaked, "
+        f"{per(runs, 'mean_error_mm', '.2f')} mm, final speed "
+        f"{per(runs, 'mean_final_speed_mps', '.3f')} m/s; goals ≤ {g['mean_linearity']}, "
+        f"≥ {g['mean_speed_profile_r2']}, {g['single_peak']} of 8, ≤ {g['mean_error_mm']} mm, "
+        f"≤ {g['mean_final_speed_mps']} m/s.",
+        yes="met",
+        no="unmet",
+    )
+    ok = len(new) >= len(seeds) and all(
+        r["mean_linearity"] <= g["new_linearity"]
+        and r["mean_speed_profile_r2"] >= g["new_r2"]
+        and r["mean_error_mm"] <= g["new_error_mm"]
+        for r in new
+    )
+    verdict(
+        "human-like-new",
+        ok,
+        f"The same on new targets after the search ({_seeds_note(len(new), seeds)}): linearity "
+        f"{per(new, 'mean_linearity', '.3f')}, R² {per(new, 'mean_speed_profile_r2', '.2f')}, "
+        f"{per(new, 'mean_error_mm', '.2f')} mm; goals ≤ {g['new_linearity']}, ≥ {g['new_r2']}, "
+        f"≤ {g['new_error_mm']} mm.",
+        yes="met",
+        no="unmet",
+    )
 
 
 def _floor_span(values) -> str:
@@ -351,28 +487,31 @@ def verdict_block(summary: dict, others: list[dict], flavor: str) -> str:
     vs = verdicts(summary, others)
     L = _links(flavor)
     seeds = summary["settings"]["seeds"]
-    machines = [o["label"] for o in others if o.get("kind") == "machine"]
+    machines = [f"{o['label']} ({o['code']})" for o in others if o.get("kind") == "machine"]
     head = (
         f"From the {'quick' if summary.get('quick') else 'full'} reproduction "
         f"([results]({L['res']}): seeds "
-        f"{', '.join(map(str, seeds))}, {_minutes(summary['wall_time_s'])} min on a 2-core CPU)"
+        f"{', '.join(map(str, seeds))}, {_minutes(summary['wall_time_s'])} min on "
+        f"{summary['machine']})"
         + (f" and {' and '.join(machines)}" if machines else "")
         + ". A claim counts as reproduced when every seed meets the paper's mark on every "
-        "machine."
+        "machine; a goal counts as met on the same rule."
     )
     sections = [
-        ("Reproduced", "reproduced"),
-        ("Not reproduced", "not"),
-        (f"Holds only with a documented deviation ([deviations]({L['dev']}))", "deviation"),
-        ("No mark in the paper", "none"),
+        ("Reproduced", ("reproduced",)),
+        ("Not reproduced", ("not",)),
+        (f"Holds only with a documented deviation ([deviations]({L['dev']}))", ("deviation",)),
+        ("No mark in the paper", ("none",)),
+        ("Beyond the paper: the project's own goals", ("met", "unmet")),
     ]
+    tag = {"met": "**met**: ", "unmet": "**not met**: "}
     lines = [head, ""]
-    for title, st in sections:
-        items = [v for v in vs if v.status == st]
+    for title, sts in sections:
+        items = [v for v in vs if v.status in sts]
         if not items:
             continue
         lines += [f"**{title}**", ""]
-        lines += [f"- {v.text}" for v in items]
+        lines += [f"- {tag.get(v.status, '')}{v.text}" for v in items]
         lines.append("")
     lines.pop()
     if flavor == "readme":
@@ -382,17 +521,23 @@ def verdict_block(summary: dict, others: list[dict], flavor: str) -> str:
     )
 
 
+def _per_seed(v) -> str:
+    return " / ".join(_mm(x) for x in v)
+
+
+def _mean_pm(m, s) -> str:
+    return f"{_mm(m)} ± {_mm(s)} mm"
+
+
 def machines_table(summary: dict, others: list[dict]) -> str:
-    """This run beside the other runs of the same settings (the spread over machines)."""
+    """This run beside the other machines' runs of the same settings (the spread over machines).
+
+    Another machine's cell shows only a number that today's code measures the same way ("-"
+    otherwise); the note under the table says which code measured it.
+    """
     R = summary["results"]
-    cols = [o for o in others if "wall_time_s" in o]  # full runs on other machines
+    cols = [o for o in others if o.get("kind") == "machine"]
     rows = []
-
-    def per_seed(v):
-        return " / ".join(_mm(x) for x in v)
-
-    def mean_pm(m, s):
-        return f"{_mm(m)} ± {_mm(s)} mm"
 
     def row(label, here, key, fmt):
         rows.append([label, here] + [fmt(o) if key in o else "-" for o in cols])
@@ -401,36 +546,31 @@ def machines_table(summary: dict, others: list[dict]) -> str:
     if L:
         row(
             "motion learning, mm per seed",
-            per_seed(L["mean_error_mm_per_seed"]),
+            _per_seed(L["mean_error_mm_per_seed"]),
             "learning_mean_error_mm_per_seed",
-            lambda o: per_seed(o["learning_mean_error_mm_per_seed"]),
+            lambda o: _per_seed(o["learning_mean_error_mm_per_seed"]),
         )
     if R.get("bptt"):
         row(
             "BPTT, mm per seed",
-            per_seed([m["mean_error_mm"] for m in R["bptt"]["BPTT"]]),
-            "bptt_mean_error_mm_per_seed",
-            lambda o: per_seed(o["bptt_mean_error_mm_per_seed"]),
+            _per_seed([m["final_error_mm"] for m in R["bptt"]["runs"]["BPTT"]]),
+            "bptt_final_error_mm_per_seed",
+            lambda o: _per_seed(o["bptt_final_error_mm_per_seed"]),
         )
     if G:
-        row(
-            f"{G['iterations']} iterations, {G['n_targets']} new targets",
-            mean_pm(G["short_mean_error_mm"], G["short_std_error_mm"]),
-            "short_mean_error_mm",
-            lambda o: mean_pm(o["short_mean_error_mm"], o["short_std_error_mm"]),
-        )
-        row(
-            f"{G['long_iterations']} iterations",
-            mean_pm(G["long_mean_error_mm"], G["long_std_error_mm"]),
-            "long_mean_error_mm",
-            lambda o: mean_pm(o["long_mean_error_mm"], o["long_std_error_mm"]),
-        )
-        row(
-            "Fig. 11, B, D, F, H (seed 0)",
-            f"{_mm(G['basis_mean_error_mm']['B,D,F,H'])} mm",
-            "basis_mean_error_mm",
-            lambda o: f"{_mm(o['basis_mean_error_mm']['B,D,F,H'])} mm",
-        )
+        it, nt = G["iterations"], G["n_targets"]
+        for key, label in (
+            ("paper", f"Fig. 8, paper's pipeline, {it} iterations, {nt} new targets"),
+            ("paper_bounded", "the same in the box"),
+            ("default", "the default search"),
+        ):
+            t = G[f"{key}_tuned"]
+            row(
+                label,
+                _mean_pm(t["mean_error_mm"], t["std_error_mm"]),
+                f"{key}_mean_error_mm",
+                lambda o, key=key: _mean_pm(o[f"{key}_mean_error_mm"], o[f"{key}_std_error_mm"]),
+            )
     if F and "trajectory" in F:
         here = _norms(F["trajectory"]["spearman_rho"])
         norm = max(here)
@@ -494,17 +634,213 @@ def fault_tolerance_table(summary: dict, others: list[dict]) -> str:
     return "\n".join(out)
 
 
+# ---------------------------------------------------------------------------- generalization
+def _f(x: float) -> str:
+    return f"{x:.2f}"
+
+
+def _table(head: list[str], rows: list[list[str]]) -> str:
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    return "\n".join(out + ["| " + " | ".join(r) + " |" for r in rows])
+
+
+SEARCHES = (
+    ("paper", "the paper's pipeline: eqs. (22)-(23), CMA-ES, rho 2, whole plane"),
+    ("paper_bounded", "the same in the box"),
+    ("library_cmaes", "library start, CMA-ES, rho 2"),
+    ("gradient_rho2", "library start, gradient search, rho 2, {plane} iterations"),
+    ("default", "the defaults: {init} start, {method} search, rho {rho}"),
+)
+
+
+def _plane(G: dict) -> dict[str, list[float]]:
+    """The plane's optimum on the tuned targets per seed: speed (m/s), its price and error (mm)."""
+    p = G["plane_tuned"]
+    gam = G.get("eq32_gamma")
+    speed = p.get("optimum_mean_final_speed_mps")
+    price = (
+        [math.sqrt(gam["gamma2_s2"] / gam["gamma1"]) * v * 1e3 for v in speed]
+        if speed and gam
+        else None
+    )
+    return {"speed": speed, "price": price, "error": p["optimum_per_seed_mm"]}
+
+
+def generalization_values(summary: dict) -> dict[str, str]:
+    """Inline numbers of docs/experiments/generalization.md."""
+    G = summary["results"].get("generalization")
+    if not G:
+        return {}
+    p = _plane(G)
+    seeds = ", ".join(map(str, G["seeds"]))
+    missing = "(not in this run's data)"
+    return {
+        "generalization-seeds": seeds,
+        "plane-speeds": " / ".join(f"{v:.3f}" for v in p["speed"]) if p["speed"] else missing,
+        "plane-price": " / ".join(_f(v) for v in p["price"]) if p["price"] else missing,
+        "plane-optimum": " / ".join(_f(v) for v in p["error"]),
+        "rho-budget": f"{G['rho']['budget']}",
+    }
+
+
+def rho_table(summary: dict) -> str:
+    """Final error against the latent dimension, CMA-ES and gradient search, per seed and mean."""
+    G = summary["results"]["generalization"]
+    rho, seeds = G["rho"], G["seeds"]
+    head = ["rho"] + [f"CMA-ES, seed {s}" for s in seeds] + ["CMA-ES, mean"]
+    head += [f"gradient, seed {s}" for s in seeds] + ["gradient, mean"]
+    head += ["rollouts per target (CMA-ES / gradient)"]
+    rows = []
+    for j, r in enumerate(rho["rho"]):
+        c = [row[j] for row in rho["cmaes"]]
+        g = [row[j] for row in rho["gradient"]]
+        rows.append(
+            [str(r)] + [_f(x) for x in c] + [_f(float(np.mean(c)))]
+            + [_f(x) for x in g] + [_f(float(np.mean(g)))]
+            + [f"{rho['cmaes_rollouts_per_target'][j]:.0f} / "
+               f"{rho['gradient_rollouts_per_target'][j]:.0f}"]
+        )  # fmt: skip
+    return (
+        _table(head, rows)
+        + f"\n\nMean final error (mm) over the {G['n_targets']} targets of Fig. 8 at a budget of "
+        f"{rho['budget']} rollout-equivalents per target (the library's sweep share included), "
+        "library start."
+    )
+
+
+def generalization_results(summary: dict) -> str:
+    """The searches, the plane's optimum, zero-shot against library size, Fig. 11."""
+    G = summary["results"]["generalization"]
+    st = summary["settings"].get("generalization", {})
+    seeds, nt, it = G["seeds"], G["n_targets"], G["iterations"]
+    d = G["defaults"]
+    sd = [f"seed {s}" for s in seeds]
+    quick = " (a `--quick` run: its numbers only show that the pipeline runs)"
+    lines = [
+        f"From the reproduction of [the results](../results.md){quick if summary.get('quick') else ''}: "
+        f"training seeds {', '.join(map(str, seeds))}, the {nt} targets of Figs. 8-11 (seed "
+        f"{G['target_sample_seed']}, on which the defaults were chosen) and {nt} held-out targets "
+        f"(seed {G['heldout_target_seed']}). Mean final error in mm; {it} iterations unless said "
+        "otherwise.",
+        "",
+    ]
+    rows = []
+    for key, label in SEARCHES:
+        t, h = G[f"{key}_tuned"], G[f"{key}_heldout"]
+        lab = label.format(plane=st.get("plane_iterations", "?"), init=d["init"],
+                           method=d["method"], rho=d["latent_dim"])  # fmt: skip
+        rows.append(
+            [lab] + [_f(x) for x in t["per_seed_mm"]]
+            + [f"{_f(t['mean_error_mm'])} ± {_f(t['std_error_mm'])}",
+               " / ".join(_f(x) for x in h["per_seed_mm"]),
+               f"{_f(h['mean_error_mm'])} ± {_f(h['std_error_mm'])}",
+               " / ".join(f"{x:.0f}" for x in t["rollouts_per_target"])]
+        )  # fmt: skip
+    head = ["search"] + sd + ["all", "held-out, per seed", "held-out, all"]
+    lines += [_table(head + ["rollouts per target"], rows), ""]
+    p = _plane(G)
+    rows = []
+    for name, label in (("tuned", "targets of Fig. 8"), ("heldout", "held-out targets")):
+        q = G[f"plane_{name}"]
+        rows.append([f"the plane's optimum, {label}"] + [_f(x) for x in q["optimum_per_seed_mm"]])
+        rows.append([f"library + CMA-ES ({it} iterations) above it"]
+                    + [_f(x) for x in q["library_cmaes_gap_mm"]])  # fmt: skip
+        rows.append(["gradient search, rho 2, after 5 iterations, above it"]
+                    + [_f(x) for x in q["gradient_5_gap_mm"]])  # fmt: skip
+    if p["speed"]:
+        rows.append(["mean final speed of the optimum (m/s), targets of Fig. 8"]
+                    + [f"{v:.3f}" for v in p["speed"]])  # fmt: skip
+        rows.append(["its price in eq. (32), mm of position error"] + [_f(v) for v in p["price"]])
+    lines += [
+        "The plane's optimum (per target the lowest loss of the rho-2 searches) and how far above "
+        "it the rho-2 searches end (mm):",
+        "",
+        _table([""] + sd, rows),
+        "",
+    ]
+    gr = _by_seed(G["growth"])
+    rows = []
+    for i, stage in enumerate(gr[0]["stages"]):
+        v = [g["tuned"][i] for g in gr]
+        h = [g["heldout"][i] for g in gr]
+        rows.append(
+            [f"{stage} ({gr[0]['library_size'][i]} entries)"] + [_f(x) for x in v]
+            + [_f(float(np.mean(v))), _f(float(np.mean(h)))]
+        )  # fmt: skip
+    lines += [
+        "Zero-shot (no search) against the library's size:",
+        "",
+        _table(["library"] + sd + ["mean", "held-out, mean"], rows),
+        "",
+    ]
+    grown = G["default_from_grown"]
+    rows = [
+        [label] + [_f(x) for x in grown[name]] + [_f(float(np.mean(grown[name])))]
+        for name, label in (("tuned", "targets of Fig. 8"), ("heldout", "held-out targets"))
+    ]
+    lines += [
+        "The defaults from the grown library (the solved targets' reaches added):",
+        "",
+        _table(["targets"] + sd + ["mean"], rows),
+        "",
+    ]
+    rows = []
+    for b, label in BASES:
+        lib = G["fig11_library"][b]
+        paper = G.get("fig11_paper", {}).get(b)
+        rows.append([label] + [_f(x) for x in lib] + ["-" if paper is None else _f(paper)])
+    lines += [
+        f"Fig. 11, {G['long_iterations']} CMA-ES iterations: the library start in the box per "
+        f"seed, and the paper's mean start in the whole plane (seed {seeds[0]} only):",
+        "",
+        _table(["latent space"] + [f"library, {s}" for s in sd]
+               + [f"mean start, seed {seeds[0]}"], rows),  # fmt: skip
+    ]
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------- human-like
+def human_floor(summary: dict) -> str:
+    """The floor of the human-like task per seed, and the measures table of the human-like runs."""
+    from neuromotor.experiments.human_like import measures_table
+
+    H = summary["results"]["human_like"]
+    rows = []
+    for seed in sorted(H["floor"], key=int):
+        fl = H["floor"][seed]
+        s = fl["summary"]
+        rows.append([
+            str(seed), f"{s['mean_linearity']:.3f}", f"{s['mean_speed_profile_r2']:.2f}",
+            f"{s['single_peak_reaches']} of {s['reaches']}", _f(s["mean_final_error_mm"]),
+            f"{s['mean_final_speed_mps']:.3f}", f"{s['mean_movement_time_s']:.3f}",
+            f"{fl['iterations']}", f"{fl['wall_time_s']:.0f}",
+        ])  # fmt: skip
+    head = ["seed", "linearity", "speed-profile R²", "single-peaked", "final error (mm)",
+            "final speed (m/s)", "movement time (s)", "iterations", "time (s)"]  # fmt: skip
+    q = " (a `--quick` run: its numbers only show that the pipeline runs)"
+    return "\n".join([
+        f"From the reproduction of [the results](results.md){q if summary.get('quick') else ''}, "
+        "the floor of the human-like task, mean over A-H:",
+        "",
+        _table(head, rows),
+        "",
+        "The human-like runs beside the runs trained with eq. (32) alone (per seed where several):",
+        "",
+        measures_table(H).rstrip("\n"),
+    ])  # fmt: skip
+
+
 def values(summary: dict, others: list[dict]) -> dict[str, str]:
     """Inline numbers of the pages (``<!-- generated:NAME -->``), by name."""
     R = summary["results"]
-    minutes = [summary["wall_time_s"]] + [o["wall_time_s"] for o in others if "wall_time_s" in o]
-    out = {"reproduction-minutes": "-".join(sorted({_minutes(m) for m in minutes}, key=float))}
+    out = {"reproduction-minutes": _minutes(summary["wall_time_s"])}
     if "learning" in R:
         w = R["learning"]["wall_time_s"]
         out["train-minutes"] = "-".join(sorted({_minutes(min(w)), _minutes(max(w))}, key=float))
         e = R["learning"]["episodes"]
         out["train-episodes"] = f"{e[0]:,}".replace(",", " ")
         out["learning-error-span"] = _span(R["learning"]["mean_error_mm_per_seed"])
+    out.update(generalization_values(summary))
     return out
 
 
@@ -526,6 +862,12 @@ def render_pages(summary: dict, others: list[dict]) -> dict[str, str]:
                 body = "\n" + machines_table(summary, others) + "\n"
             elif name == "fault-tolerance":
                 body = "\n" + fault_tolerance_table(summary, others) + "\n"
+            elif name == "rho-table":
+                body = "\n" + rho_table(summary) + "\n"
+            elif name == "generalization-results":
+                body = "\n" + generalization_results(summary) + "\n"
+            elif name == "human-floor":
+                body = "\n" + human_floor(summary) + "\n"
             elif name in vals:
                 body = vals[name]
             else:
@@ -539,6 +881,22 @@ def render_pages(summary: dict, others: list[dict]) -> dict[str, str]:
 
 
 # ---------------------------------------------------------------------------- results.md
+_SEEDS_IN = re.compile(r"\b(seeds?) (\d+(?:, \d+)*)(?=[;,)]|$)")
+
+
+def only_note(setting: str, seeds: list[int]) -> str:
+    """A row's setting with "seed 0 only" where it names fewer seeds than the run has."""
+
+    def sub(m):
+        got = [int(x) for x in m[2].split(", ")]
+        if len(seeds) < 2 or not set(got) < set(seeds):
+            return m[0]
+        word = "seed" if len(got) == 1 else "seeds"
+        return f"{word} {m[2]} only"
+
+    return _SEEDS_IN.sub(sub, setting)
+
+
 def results_page(summary: dict, others: list[dict], run: Path) -> str:
     """docs/results.md of a run (its figures copied to docs/figures/results/)."""
     dest = ROOT / "docs" / "figures" / "results"
@@ -560,26 +918,30 @@ def results_page(summary: dict, others: list[dict], run: Path) -> str:
         f"{summary['workers']} runs in parallel; total wall time "
         f"{_minutes(summary['wall_time_s'])} min. The experiment pages discuss them.",
         "",
-        "| experiment | paper | measured | setting | meets the paper |",
+        "| experiment | paper | measured | setting | meets the mark |",
         "|---|---|---|---|---|",
     ]
     for row in summary["rows"]:
         lines.append(
-            f"| {row['experiment']} | {row['paper']} | {row['measured']} | {row['setting']} | "
+            f"| {row['experiment']} | {row['paper']} | {row['measured']} | "
+            f"{only_note(row['setting'], s['seeds'])} | "
             f"{mark[row['meets']]} |"
         )
     lines += [
         "",
         "Errors are final hand-to-target distances, mean ± std over the targets and seeds. "
-        "A yes needs every seed to meet the mark; a row measured on one seed says so in its "
-        "setting. Geometric means (of losses) are the exponential of the mean logarithm.",
+        "The mark is the paper's, or where the paper has none and the row gives goals, the "
+        "project's. A yes needs every seed to meet the mark; a row measured on fewer seeds than "
+        "the run has says so in its setting. Geometric means (of losses) are the exponential of "
+        "the mean logarithm.",
         "",
         "## Same seed, same result: on one machine",
         "",
         "A run repeats bit for bit on the same machine, torch build and thread count. On another "
         "CPU the floating-point rounding differs, training is chaotic, and the same code and "
         "seeds give different numbers. The verdicts at the top of the README and of the home "
-        "page count every run below.",
+        "page count every run below; a run of older code shows only the numbers that today's "
+        "code measures the same way (its note says which code).",
         "",
         machines_table(summary, others),
         "",
