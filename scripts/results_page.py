@@ -167,12 +167,17 @@ class Verdict:
     text: str
 
 
+def _code(o: dict) -> str:
+    """The code another run names, as " (commit ...)", or ""."""
+    return f" ({o['code']})" if o.get("code") else ""
+
+
 def _every(values, ok) -> bool:
     return all(ok(v) for v in values)
 
 
 def _seeds_note(n: int, seeds: list[int]) -> str:
-    """"per seed" when ``n`` seeds cover the run's, else "seed 0 only"."""
+    """The words "per seed" when ``n`` seeds cover the run's, else "seed 0 only"."""
     return "per seed" if n >= len(seeds) else f"seed {seeds[0]} only"
 
 
@@ -202,7 +207,7 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
         texts, oks = [], []
         for o in machines:
             if key in o:
-                texts.append(f"{fmt(o[key])} on {o['label']} ({o['code']})")
+                texts.append(f"{fmt(o[key])} on {o['label']}{_code(o)}")
                 oks.append(ok(o[key]))
         return "".join(", " + t for t in texts), oks
 
@@ -254,7 +259,7 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
         texts, oks = [], []
         for o in machines:
             for norm, v in o.get("spearman_rho", {}).get(g, {}).items():
-                texts.append(f"{v:.2f} at noise norm {float(norm):g} on {o['label']} ({o['code']})")
+                texts.append(f"{v:.2f} at noise norm {float(norm):g} on {o['label']}{_code(o)}")
                 oks.append(v <= RHO_MARK)
         seeds_txt = "seed " + ", ".join(map(str, here))
         if from_others:
@@ -326,8 +331,11 @@ def verdicts(summary: dict, others: list[dict]) -> list[Verdict]:
             f"BPTT, the same network trained by gradients "
             f"({B['runs']['BPTT'][0]['episodes']} episodes): {_span(b)} mm "
             f"{_seeds_note(len(b), seeds)}, node perturbation {_span(n)} mm"
-            + ("" if ratio is None else f"; episodes to 1 mm, median BPTT / node perturbation "
-               f"{ratio:.3f}")  # fmt: skip
+            + (
+                ""
+                if ratio is None
+                else f"; episodes to 1 mm, median BPTT / node perturbation {ratio:.3f}"
+            )  # fmt: skip
             + f"; goal ≤ {BPTT_GOAL_MM} mm on every seed.",
             yes="met",
             no="unmet",
@@ -487,7 +495,7 @@ def verdict_block(summary: dict, others: list[dict], flavor: str) -> str:
     vs = verdicts(summary, others)
     L = _links(flavor)
     seeds = summary["settings"]["seeds"]
-    machines = [f"{o['label']} ({o['code']})" for o in others if o.get("kind") == "machine"]
+    machines = [f"{o['label']}{_code(o)}" for o in others if o.get("kind") == "machine"]
     head = (
         f"From the {'quick' if summary.get('quick') else 'full'} reproduction "
         f"([results]({L['res']}): seeds "
@@ -669,7 +677,7 @@ def _plane(G: dict) -> dict[str, list[float]]:
 def generalization_values(summary: dict) -> dict[str, str]:
     """Inline numbers of docs/experiments/generalization.md."""
     G = summary["results"].get("generalization")
-    if not G:
+    if not G or "plane_tuned" not in G:
         return {}
     p = _plane(G)
     seeds = ", ".join(map(str, G["seeds"]))
@@ -716,8 +724,9 @@ def generalization_results(summary: dict) -> str:
     d = G["defaults"]
     sd = [f"seed {s}" for s in seeds]
     quick = " (a `--quick` run: its numbers only show that the pipeline runs)"
+    quick = quick if summary.get("quick") else ""
     lines = [
-        f"From the reproduction of [the results](../results.md){quick if summary.get('quick') else ''}: "
+        f"From the reproduction of [the results](../results.md){quick}: "
         f"training seeds {', '.join(map(str, seeds))}, the {nt} targets of Figs. 8-11 (seed "
         f"{G['target_sample_seed']}, on which the defaults were chosen) and {nt} held-out targets "
         f"(seed {G['heldout_target_seed']}). Mean final error in mm; {it} iterations unless said "
@@ -739,13 +748,14 @@ def generalization_results(summary: dict) -> str:
     head = ["search"] + sd + ["all", "held-out, per seed", "held-out, all"]
     lines += [_table(head + ["rollouts per target"], rows), ""]
     p = _plane(G)
+    k5 = min(5, st.get("plane_iterations", 5))  # experiments.generalization's "after 5"
     rows = []
     for name, label in (("tuned", "targets of Fig. 8"), ("heldout", "held-out targets")):
         q = G[f"plane_{name}"]
         rows.append([f"the plane's optimum, {label}"] + [_f(x) for x in q["optimum_per_seed_mm"]])
         rows.append([f"library + CMA-ES ({it} iterations) above it"]
                     + [_f(x) for x in q["library_cmaes_gap_mm"]])  # fmt: skip
-        rows.append(["gradient search, rho 2, after 5 iterations, above it"]
+        rows.append([f"gradient search, rho 2, after {k5} iterations, above it"]
                     + [_f(x) for x in q["gradient_5_gap_mm"]])  # fmt: skip
     if p["speed"]:
         rows.append(["mean final speed of the optimum (m/s), targets of Fig. 8"]
@@ -793,8 +803,10 @@ def generalization_results(summary: dict) -> str:
         f"Fig. 11, {G['long_iterations']} CMA-ES iterations: the library start in the box per "
         f"seed, and the paper's mean start in the whole plane (seed {seeds[0]} only):",
         "",
-        _table(["latent space"] + [f"library, {s}" for s in sd]
-               + [f"mean start, seed {seeds[0]}"], rows),  # fmt: skip
+        _table(
+            ["latent space"] + [f"library, {s}" for s in sd] + [f"mean start, seed {seeds[0]}"],
+            rows,
+        ),  # fmt: skip
     ]
     return "\n".join(lines)
 

@@ -1,10 +1,12 @@
 """The numbers of the docs come from one source, and the verdicts follow the every-seed rule.
 
-- The generated blocks of README.md, docs/index.md, docs/howto.md and
-  docs/experiments/fault_tolerance.md are what ``scripts/results_page.py`` renders from
+- The generated blocks of README.md, docs/index.md, docs/howto.md,
+  docs/experiments/fault_tolerance.md, docs/experiments/generalization.md and docs/human_like.md
+  are what ``scripts/results_page.py`` renders from
   ``docs/data/`` (a page edited by hand, or data changed without rerunning the script, fails).
 - The verdict logic is checked on hand-made results: a claim met on every seed, one missed, one
-  met here but missed on another machine, one measured on one seed only.
+  met here but missed on another machine, one measured on one seed only; the project's goals
+  beyond the paper (default search, BPTT, human-like reaches) met and missed the same way.
 - Numbers quoted by hand on the pages owned here (Fig. 6 angles, Tables I and II, the untrained
   preparation state, the performance figures the README quotes) are checked against the code or
   against the page that measures them.
@@ -45,11 +47,57 @@ def test_generated_blocks_are_current():
     assert not stale, f"run `python scripts/results_page.py` (stale: {stale})"
 
 
+def _search(per_seed, heldout=None) -> dict:
+    """A search's result as ``experiments.generalization`` writes it (mm per seed)."""
+    heldout = per_seed if heldout is None else heldout
+
+    def one(v):
+        return {"per_seed_mm": v, "mean_error_mm": sum(v) / len(v), "std_error_mm": 0.1,
+                "rollouts_per_target": [100.0] * len(v)}  # fmt: skip
+
+    return {"tuned": one(per_seed), "heldout": one(heldout)}
+
+
+def _human(linearity, r2, peaks, error, speed) -> dict:
+    return {"mean_linearity": linearity, "mean_speed_profile_r2": r2, "single_peak": peaks,
+            "mean_error_mm": error, "mean_final_speed_mps": speed}  # fmt: skip
+
+
+GOALS = {"mean_linearity": 0.10, "mean_speed_profile_r2": 0.90, "single_peak": 8,
+         "mean_error_mm": 1.0, "mean_final_speed_mps": 0.02, "new_linearity": 0.15,
+         "new_r2": 0.85, "new_error_mm": 1.0}  # fmt: skip
+
+
 def _summary() -> dict:
     """A small hand-made reproduction summary (three seeds)."""
+    G = {
+        "n_targets": 40,
+        "iterations": 10,
+        "long_iterations": 50,
+        "seeds": [0, 1, 2],
+        "target_sample_seed": 2022,
+        "heldout_target_seed": 7,
+        "idw_faster": False,
+        "defaults": {"init": "library", "method": "gradient", "latent_dim": 4, "iterations": 10},
+        "fig11_library": {
+            "all": [0.5, 0.6, 0.9],
+            "A,C,E,G": [0.6, 1.2, 0.7],
+            "B,D,F,H": [0.4, 0.5, 0.6],
+        },  # fmt: skip
+        "fig11_paper": {"all": 0.5, "A,C,E,G": 0.6, "B,D,F,H": 0.7},  # seed 0 only
+    }
+    searches = {
+        "paper": _search([0.5, 0.7, 0.8]),  # one seed above 0.75, although the mean is below
+        "paper_bounded": _search([0.5, 0.6, 0.7]),  # every seed below 0.75
+        "default": _search([0.5, 0.55, 0.7], [0.4, 0.5, 0.6]),  # mean <= 0.6, seeds <= 0.8
+    }
+    for key, d in searches.items():
+        G[f"{key}_tuned"], G[f"{key}_heldout"] = d["tuned"], d["heldout"]
+    human = _human(0.05, 0.95, 8, 0.8, 0.01)
     return {
         "settings": {"seeds": [0, 1, 2], "learning": {"episodes": 1000}},
         "wall_time_s": 600.0,
+        "machine": "x86_64, Linux, 2 CPUs",
         "results": {
             "learning": {
                 "mean_error_mm_per_seed": [0.5, 0.9, 1.2],
@@ -57,19 +105,7 @@ def _summary() -> dict:
                 "episodes": [1000, 1000, 1000],
             },
             "compare": {"two_faster_every_seed": True},
-            "generalization": {
-                "n_targets": 40,
-                "iterations": 10,
-                "long_iterations": 50,
-                "idw_faster_every_seed": False,
-                "short_mean_error_mm_per_seed": [0.5, 0.7, 0.8],  # one seed above 0.75
-                "long_mean_error_mm_per_seed": [0.4, 0.6, 0.9],  # all below 1 here
-                "short_mean_error_mm": 0.67,
-                "short_std_error_mm": 0.2,
-                "long_mean_error_mm": 0.63,
-                "long_std_error_mm": 0.2,
-                "basis_mean_error_mm": {"all": 0.5, "A,C,E,G": 0.6, "B,D,F,H": 0.7},
-            },
+            "generalization": G,
             "fault_tolerance": {
                 "trajectory": {
                     "training_seed": 0,
@@ -78,8 +114,20 @@ def _summary() -> dict:
                 }
             },
             "floor": {
-                "table2-seed0": {"init": "table2", "mean_error_mm": 50.0},
-                "default-seed0": {"init": "default", "mean_error_mm": 0.004},
+                "table2-seed0": {"init": "table2", "seed": 0, "mean_error_mm": 50.0},
+                "default-seed0": {"init": "default", "seed": 0, "mean_error_mm": 0.004},
+            },
+            "bptt": {
+                "runs": {
+                    "BPTT": [{"final_error_mm": e, "episodes": 8000} for e in (0.5, 0.8, 0.9)],
+                    "node perturbation": [{"final_error_mm": e} for e in (0.5, 0.9, 1.2)],
+                },
+                "ratio": {"first_1mm_episode": 0.04},
+            },
+            "human_like": {
+                "goals": GOALS,
+                "human": {str(s): dict(human) for s in (0, 1, 2)},
+                "human_new_targets": {str(s): _human(0.1, 0.9, 8, 0.9, 0.01) for s in (0, 1, 2)},
             },
         },
     }
@@ -89,46 +137,78 @@ def _status(vs) -> dict:
     return {v.key: v.status for v in vs}
 
 
+MORE_SEEDS = {  # fault tolerance on seeds 1 and 2, measured by older code
+    "label": "more seeds",
+    "kind": "seeds",
+    "code": "commit abc",
+    "spearman_rho_by_training_seed": {
+        "1": {"trajectory": {"1.0": -0.9, "4.0": -0.82}},
+        "2": {"trajectory": {"1.0": -0.99, "4.0": -0.9}},
+    },
+}
+
+
 def test_verdicts_need_every_seed_and_every_machine():
     s = _summary()
     st = _status(rp.verdicts(s, []))
     assert st["fig4"] == "reproduced"  # 0.5, 0.9, 1.2 <= 1.60
     assert st["fig7"] == "reproduced" and st["fig10"] == "not"
     assert st["fig8"] == "not"  # 0.8 > 0.75 on one seed, although the mean 0.67 is below
-    assert st["fig8-long"] == "reproduced"
-    assert st["fig11-8"] == "not"  # measured on seed 0 only
-    assert st["fig12-reaches"] == "deviation"
+    assert st["fig8-box"] == "deviation"  # in the box every seed is below 0.75
+    assert st["fig11-8-paper"] == st["fig11-4-paper"] == "not"  # measured on seed 0 only
+    assert st["fig11-8-library"] == "deviation"  # 0.5, 0.6, 0.9 < 1
+    assert st["fig11-4-library"] == "not"  # 1.2 mm for A, C, E, G on seed 1
+    assert st["fig12-reaches"] == "not"  # seed 0 only
     assert st["execution-network"] == st["learning-rule"] == "deviation"
+    assert st["default-search"] == st["bptt"] == st["human-like"] == "met"
+    assert st["human-like-new"] == "met"
+    # more seeds of the fault-tolerance analysis: ρ <= -0.8 on all three makes it a yes
+    assert _status(rp.verdicts(s, [MORE_SEEDS]))["fig12-reaches"] == "deviation"
     # another machine's mean above the mark turns a yes into a no
-    other = {"label": "machine B", "kind": "machine", "long_mean_error_mm": 1.43}
-    other["long_std_error_mm"] = 3.0
+    other = {"label": "machine B", "kind": "machine", "paper_bounded_mean_error_mm": 1.43}
+    other["paper_bounded_std_error_mm"] = 3.0
     st = _status(rp.verdicts(s, [other]))
-    assert st["fig8-long"] == "not"
+    assert st["fig8-box"] == "not"
     # a seed above the mark on another machine turns the Fig. 4 yes into a no
     other["learning_mean_error_mm_per_seed"] = [0.5, 1.7, 0.4]
     assert _status(rp.verdicts(s, [other]))["fig4"] == "not"
-    # more seeds of the latent-space comparison: all three below 1 mm makes Fig. 11 a yes
-    more = {
-        "label": "more seeds",
-        "kind": "seeds",
-        "basis_mean_error_mm_by_training_seed": {
-            "1": {"all": 0.8, "A,C,E,G": 0.9, "B,D,F,H": 0.95},
-            "2": {"all": 0.7, "A,C,E,G": 1.2, "B,D,F,H": 0.5},
-        },
-    }
-    st = _status(rp.verdicts(s, [more]))
-    assert st["fig11-8"] == "reproduced" and st["fig11-4"] == "not"  # 1.2 mm for A, C, E, G
+    # a paper-literal Fig. 11 measured on every seed, all below 1 mm, is a yes
+    s["results"]["generalization"]["fig11_paper"] = {b: [0.5, 0.6, 0.7] for b in
+                                                     ("all", "A,C,E,G", "B,D,F,H")}  # fmt: skip
+    st = _status(rp.verdicts(s, []))
+    assert st["fig11-8-paper"] == st["fig11-4-paper"] == "reproduced"
+
+
+def test_goals_beyond_the_paper_fail_on_one_seed_or_too_few():
+    s = _summary()
+    G, R = s["results"]["generalization"], s["results"]
+    G["default_tuned"]["per_seed_mm"] = [0.3, 0.4, 0.85]  # mean 0.52, one seed above 0.8
+    R["bptt"]["runs"]["BPTT"][2]["final_error_mm"] = 1.2
+    R["human_like"]["human_new_targets"]["1"]["mean_speed_profile_r2"] = 0.5
+    del R["human_like"]["human"]["1"], R["human_like"]["human"]["2"]  # seed 0 only
+    st = _status(rp.verdicts(s, []))
+    assert st["default-search"] == st["bptt"] == "unmet"
+    assert st["human-like"] == st["human-like-new"] == "unmet"
+    text = {v.key: v.text for v in rp.verdicts(s, [])}
+    assert "(seed 0 only)" in text["human-like"]
+    s = _summary()
+    s["results"]["generalization"]["default_heldout"]["per_seed_mm"] = [0.7, 0.7, 0.7]
+    assert _status(rp.verdicts(s, []))["default-search"] == "unmet"  # held-out mean 0.7
 
 
 def test_verdict_texts_show_the_spread():
     s = _summary()
-    other = {"label": "machine B", "kind": "machine"}
+    other = {"label": "machine B", "kind": "machine", "code": "commit abc"}
     other["learning_mean_error_mm_per_seed"] = [0.3, 1.1, 0.4]
     text = {v.key: v.text for v in rp.verdicts(s, [other])}
-    assert "0.50-1.20 mm per seed, 0.30-1.10 on machine B" in text["fig4"]
+    assert "0.50-1.20 mm per seed, 0.30-1.10 on machine B (commit abc)" in text["fig4"]
+    text = {v.key: v.text for v in rp.verdicts(s, [MORE_SEEDS])}
+    assert "seed 0; seeds 1, 2 by commit abc" in text["fig12-reaches"]
     box = rp.verdict_block(s, [other], "docs")
     assert box.startswith('!!! abstract "What is reproduced"')
     assert box.index("**Reproduced**") < box.index("**Not reproduced**")
+    assert box.index("**Not reproduced**") < box.index("**Beyond the paper")
+    assert "**met**: The default search" in box
     readme = rp.verdict_block(s, [other], "readme")
     assert all(line.startswith(">") for line in readme.splitlines())
     assert "](docs/deviations.md)" in readme and "](deviations.md)" in box
@@ -136,31 +216,100 @@ def test_verdict_texts_show_the_spread():
 
 def test_machines_table_and_values():
     s = _summary()
-    s["results"]["bptt"] = {"BPTT": [{"mean_error_mm": m} for m in (191.2, 0.21, 107.7)]}
-    other = {"label": "machine B", "kind": "machine", "wall_time_s": 2700.0}
-    other["bptt_mean_error_mm_per_seed"] = [18.3, 0.79, 9.5]
-    table = rp.machines_table(s, [dict(other, description="d")])
-    assert "| BPTT, mm per seed | 191 / 0.21 / 108 | 18.3 / 0.79 / 9.50 |" in table
-    assert "| total time | 10 min | 45 min |" in table
+    s["results"]["bptt"]["runs"]["BPTT"] = [{"final_error_mm": m} for m in (191.2, 0.21, 107.7)]
+    other = {"label": "machine B", "kind": "machine", "description": "d"}
+    other["paper_bounded_mean_error_mm"], other["paper_bounded_std_error_mm"] = 3.54, 4.49
+    table = rp.machines_table(s, [other])
+    assert "| BPTT, mm per seed | 191 / 0.21 / 108 | - |" in table  # not measured there
+    assert "| the same in the box | 0.60 ± 0.10 mm | 3.54 ± 4.49 mm |" in table
+    assert "| total time | 10 min | - |" in table
     v = rp.values(s, [other])
-    assert v["reproduction-minutes"] == "10-45" and v["train-minutes"] == "2"
+    assert v["reproduction-minutes"] == "10" and v["train-minutes"] == "2"
+
+
+def test_plane_price_and_speeds(tmp_path):
+    """The plane's optimum: its speed per target from the search that found it, priced by
+    sqrt(gamma2 / gamma1): 14.1 mm/s at gamma2 = 0.005 s^2 costs like 1 mm."""
+    study = {
+        "plane_optimum": {"tuned": {"source": [0, 1, 2]}, "heldout": {"source": [1, 0, 0]}},
+        "searches": {
+            "library_cmaes/tuned": {"final_speed_mps": [0.01, 0.5, 0.5]},
+            "gradient_rho2/tuned": {"final_speed_mps": [0.5, 0.02, 0.5]},
+            "fig11_library/all": {"final_speed_mps": [0.5, 0.5, 0.03]},
+            "library_cmaes/heldout": {"final_speed_mps": [0.5, 0.04, 0.04]},
+            "gradient_rho2/heldout": {"final_speed_mps": [0.01, 0.5, 0.5]},
+        },
+    }
+    (tmp_path / "generalization" / "seed3").mkdir(parents=True)
+    (tmp_path / "generalization" / "seed3" / "study.json").write_text(json.dumps(study))
+    speeds = rp._plane_speeds(tmp_path, {"seeds": [3]})
+    assert speeds["tuned"] == pytest.approx([0.02]) and speeds["heldout"] == pytest.approx([0.03])
+    G = {"plane_tuned": {"optimum_per_seed_mm": [0.5], "optimum_mean_final_speed_mps": [0.0141421]},
+         "eq32_gamma": {"gamma1": 1.0, "gamma2_s2": 0.005}}  # fmt: skip
+    assert rp._plane(G)["price"] == pytest.approx([1.0], rel=1e-5)
+    assert rp._eq32_gamma() == {"gamma1": 1.0, "gamma2_s2": 0.005}  # the task's defaults
+
+
+def test_rows_measured_on_fewer_seeds_say_so():
+    seeds = [0, 1, 2]
+    assert rp.only_note("training seed 0", seeds) == "training seed 0 only"
+    assert rp.only_note("seeds 0, 1; 5 min", seeds) == "seeds 0, 1 only; 5 min"
+    assert rp.only_note("seed 0, 30 iterations", seeds) == "seed 0 only, 30 iterations"
+    assert rp.only_note("training seed 0 only; whole plane", seeds).count("only") == 1
+    for full in ("training and search seeds 0, 1, 2", "seeds 0, 1, 2; 8000 episodes"):
+        assert rp.only_note(full, seeds) == full
+    assert rp.only_note("seed 0", [0]) == "seed 0"  # a one-seed run
 
 
 def test_data_files_hold_what_the_pages_need():
     data = rp.load_data()
-    R = data["results"]
-    assert len(R["learning"]["mean_error_mm_per_seed"]) == len(data["settings"]["seeds"])
-    assert set(R["generalization"]["basis_mean_error_mm"]) == {"all", "A,C,E,G", "B,D,F,H"}
-    for o in rp.load_others():
-        assert o["kind"] in ("machine", "seeds") and o["label"] and o["description"]
-    assert len(rp.load_others(summary=data)) == len(rp.load_others())  # all apply to the run
+    R, seeds = data["results"], data["settings"]["seeds"]
+    assert len(R["learning"]["mean_error_mm_per_seed"]) == len(seeds)
+    G = R["generalization"]
+    assert set(G["fig11_library"]) == {"all", "A,C,E,G", "B,D,F,H"}
+    assert len(G["plane_tuned"]["optimum_mean_final_speed_mps"]) == len(seeds)  # from load_run
+    assert set(G["eq32_gamma"]) == {"gamma1", "gamma2_s2"}
+    assert len(R["bptt"]["runs"]["BPTT"]) == len(seeds)
+    assert set(data["figure_captions"]) == set(data["figures"])
+    for name in data["figures"]:
+        assert (ROOT / "docs" / "figures" / "results" / name).exists()
+    others = rp.load_others()
+    for o in others:
+        assert o["kind"] in ("machine", "seeds") and o["label"] and o["description"] and o["code"]
+        like = copy.deepcopy(data)  # a run of the settings the entry applies to
+        a = o["applies_to"]
+        like["quick"], like["settings"]["seeds"] = a["quick"], a["seeds"]
+        like["settings"]["learning"]["episodes"] = a["episodes"]
+        assert o in rp.load_others(summary=like)
     quick = copy.deepcopy(data)
     quick["quick"], quick["settings"]["seeds"] = True, [0]
     assert rp.load_others(summary=quick) == []  # a quick run is not set beside full ones
     # a copy with one seed over the mark flips the Fig. 4 verdict: the box is data-driven
     flipped = copy.deepcopy(data)
     flipped["results"]["learning"]["mean_error_mm_per_seed"][0] = 2.0
-    assert _status(rp.verdicts(flipped, rp.load_others()))["fig4"] == "not"
+    assert _status(rp.verdicts(flipped, others))["fig4"] == "not"
+
+
+def test_generalization_and_human_like_blocks_follow_the_data():
+    data = rp.load_data()
+    G = data["results"]["generalization"]
+    table = rp.rho_table(data)
+    for j, r in enumerate(G["rho"]["rho"]):
+        mean = sum(row[j] for row in G["rho"]["gradient"]) / len(G["rho"]["gradient"])
+        line = next(x for x in table.splitlines() if x.startswith(f"| {r} |"))
+        assert f"| {mean:.2f} |" in line
+    res = rp.generalization_results(data)
+    assert f"| {G['default_tuned']['mean_error_mm']:.2f} ± " in res
+    for g in G["growth"].values():  # the zero-shot table has a row per stage
+        assert all(f"| {stage} ({n} entries) |" in res
+                   for stage, n in zip(g["stages"], g["library_size"], strict=True))  # fmt: skip
+    text = (ROOT / "docs" / "experiments" / "generalization.md").read_text()
+    assert "PLANE_" not in text and "RHO_TABLE" not in text and "RESULTS_PLACEHOLDER" not in text
+    H = data["results"]["human_like"]
+    floor = rp.human_floor(data)
+    for fl in H["floor"].values():
+        assert f"| {fl['summary']['mean_final_error_mm']:.2f} |" in floor
+    assert "\nFLOOR\n" not in (ROOT / "docs" / "human_like.md").read_text()
 
 
 # ---------------------------------------------------------------------------- hand-quoted
