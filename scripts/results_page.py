@@ -12,10 +12,13 @@ With RUN_DIR it writes:
   and every figure with its caption, in the paper's order.
 
 With or without RUN_DIR it rewrites, between ``<!-- generated:NAME -->`` and
-``<!-- /generated:NAME -->`` markers, the blocks of README.md, docs/index.md and docs/howto.md:
-``verdicts`` (what is reproduced, what is not, what holds only with a deviation), ``machines``
-(this run beside the runs of ``docs/data/other_runs.json``) and inline values such as
-``reproduction-minutes``. ``docs/data/other_runs.json`` holds results measured elsewhere (a
+``<!-- /generated:NAME -->`` markers, the blocks of the pages of ``PAGES``: ``verdicts`` (what is
+reproduced, what is not, what holds only with a deviation, what has no mark in the paper, and
+the project's own goals beyond it), ``machines`` (this run beside the runs of
+``docs/data/other_runs.json``), ``fault-tolerance``, ``rho-table`` and
+``generalization-results`` (docs/experiments/generalization.md), ``human-floor``
+(docs/human_like.md) and inline values such as ``reproduction-minutes`` or ``plane-price``.
+``docs/data/other_runs.json`` holds results measured elsewhere (a
 second machine, more seeds): a verdict is "reproduced" only when every seed of every run meets
 the paper's mark, so a "yes" that flips on another machine is not a yes.
 """
