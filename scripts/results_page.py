@@ -353,11 +353,16 @@ def _generalization_verdicts(G: dict, seeds: list[int], on_machines, verdict) ->
     """Figs. 8, 10 and 11: the paper's pipeline as written, and in the box / from the library."""
     it, long_it, nt = G["iterations"], G["long_iterations"], G["n_targets"]
     ok = bool(G.get("idw_faster"))
+    n = len(G["seeds"])
     verdict(
         "fig10",
-        ok and len(G["seeds"]) >= len(seeds),
+        ok and n >= len(seeds),
         "Fig. 10: the inverse-distance start leads random starts in iterations 1-5"
-        + (", on every seed." if ok else " not on every seed and iteration."),
+        + (
+            f", {_seeds_note(n, seeds).replace('per seed', 'on every seed')}."
+            if ok
+            else ", not on every seed and iteration."
+        ),  # fmt: skip
     )
 
     def fig8(key, what):
@@ -616,7 +621,11 @@ def fault_tolerance_table(summary: dict, others: list[dict]) -> str:
     for g in label:
         if g in F:
             dev = F[g].get("mean_deviation_mm")
-            rows[(F[g]["training_seed"], g)] = (_norms(F[g]["spearman_rho"]), dev and _norms(dev))
+            rows[(F[g]["training_seed"], g)] = (
+                _norms(F[g]["spearman_rho"]),
+                dev and _norms(dev),
+                "",
+            )
     for o in others:
         if o.get("kind") != "seeds":
             continue
@@ -624,23 +633,23 @@ def fault_tolerance_table(summary: dict, others: list[dict]) -> str:
             dev = o.get("mean_deviation_mm_by_training_seed", {}).get(s, {})
             for g in label:
                 if g in d:
-                    rows[(int(s), g)] = (_norms(d[g]), dev.get(g) and _norms(dev[g]))
-    norms = sorted({n for rho, _ in rows.values() for n in rho})
+                    rows[(int(s), g)] = (_norms(d[g]), dev.get(g) and _norms(dev[g]), _code(o))
+    norms = sorted({n for rho, _, _ in rows.values() for n in rho})
     head = " / ".join(f"{n:g}" for n in norms)
     out = [
         f"| training seed | Gramian | Spearman ρ at noise norm {head} | mean deviation over the "
         "25 sets, mm |",
         "|---|---|---|---|",
     ]
-    for (seed, g), (rho, dev) in sorted(rows.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+    for (seed, g), (rho, dev, code) in sorted(rows.items(), key=lambda kv: kv[0]):
         r = " / ".join(f"{rho[n]:.2f}" if n in rho else "-" for n in norms)
         v = " / ".join(f"{dev[n]:.1f}" if n in dev else "-" for n in norms) if dev else "-"
-        out.append(f"| {seed} | {label[g]} | {r} | {v} |")
+        out.append(f"| {seed}{code} | {label[g]} | {r} | {v} |")
     for o in others:
         if o.get("kind") == "machine" and "trajectory" in o.get("spearman_rho", {}):
             rho = _norms(o["spearman_rho"]["trajectory"])
             r = " / ".join(f"{rho[n]:.2f}" if n in rho else "-" for n in norms)
-            out.append(f"| {o.get('spearman_training_seed', 0)}, {o['label']} | "
+            out.append(f"| {o.get('spearman_training_seed', 0)}, {o['label']}{_code(o)} | "
                        f"{label['trajectory']} | {r} | - |")  # fmt: skip
     return "\n".join(out)
 
