@@ -54,6 +54,10 @@ def _train(method: str, seed: int, out: Path) -> None:
     subprocess.run(cmd, check=True, cwd=ROOT, env=env)
 
 
+def _short(path: Path) -> str:
+    return "/".join(Path(path).parts[-2:])
+
+
 def _check_default(metrics: dict, method: str, where: Path) -> None:
     want = TrainingConfig.make(method, seed=metrics["seed"]).to_dict()
     diff = _config_diff(metrics["config"], want)
@@ -90,8 +94,8 @@ def main(argv=None) -> None:
             runs[label].append(metrics)
     summary = summarize(runs)
     summary["seeds"] = seeds
-    summary["run_dirs"] = {
-        label: [str(reuse.get((k, s), args.out / f"{k}-seed{s}")) for s in seeds]
+    summary["run_dirs"] = {  # the runs' last two folders: no paths of this machine in the docs
+        label: [_short(reuse.get((k, s), args.out / f"{k}-seed{s}")) for s in seeds]
         for k, (_, label) in METHODS.items()
     }
     args.out.mkdir(parents=True, exist_ok=True)

@@ -114,8 +114,16 @@ def run_measures(metrics: Mapping) -> dict:
 
 
 def _median(values: Sequence) -> float | None:
-    v = [x for x in values if x is not None]
-    return float(np.median(v)) if len(v) == len(values) and v else None
+    """The median, with None (a seed that never got there) counted as larger than any value.
+
+    Such values are censored, not missing: the median is still known while fewer than half of
+    the seeds lack a value, and None once the middle value itself is one of them.
+    """
+    if not values:
+        return None
+    v = np.array([np.inf if x is None else float(x) for x in values])
+    m = float(np.median(v))
+    return None if not np.isfinite(m) else m
 
 
 def summarize(runs: Mapping[str, Sequence[Mapping]]) -> dict:
@@ -125,8 +133,9 @@ def summarize(runs: Mapping[str, Sequence[Mapping]]) -> dict:
         runs: method label (``METHODS``) -> the ``metrics.json`` dicts of its seeds.
 
     Returns:
-        ``{"runs": {label: [measures]}, "median": {label: {...}}, "ratio": {...}}``; a median
-        is None when some seed never reached 1 mm.
+        ``{"runs": {label: [measures]}, "median": {label: {...}}, "ratio": {...}}``; a seed
+        that never reached 1 mm counts as later than any that did (`_median`), so a median is
+        None only when half of the seeds or more never got there.
     """
     per = {label: [run_measures(m) for m in ms] for label, ms in runs.items()}
     keys = ("final_error_mm", "first_1mm_episode", "first_1mm_wall_time_s", "ms_per_episode")
