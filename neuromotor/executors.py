@@ -259,8 +259,12 @@ class RayExecutor:
             if address is not None:
                 check_reachable(address)
                 kwargs["address"] = address
-            elif num_cpus is not None:
-                kwargs["num_cpus"] = num_cpus
+            else:
+                # a new local instance: Ray would otherwise join whatever cluster its
+                # /tmp/ray/ray_current_cluster names (a stale one after `ray stop` included)
+                kwargs["address"] = "local"
+                if num_cpus is not None:
+                    kwargs["num_cpus"] = num_cpus
             if ship:
                 kwargs["runtime_env"] = {"py_modules": [str(Path(__file__).resolve().parent)]}
             t0 = time.perf_counter()

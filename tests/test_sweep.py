@@ -312,7 +312,8 @@ class _Stop(Exception):
 @pytest.fixture(scope="module")
 def ray_session():
     ray = pytest.importorskip("ray", reason=NO_RAY)
-    ray.init(num_cpus=2, include_dashboard=False, logging_level="WARNING")
+    # address="local": a new instance, whatever cluster /tmp/ray/ray_current_cluster names
+    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
     yield ray
     ray.shutdown()
 
