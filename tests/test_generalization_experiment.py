@@ -321,8 +321,12 @@ def test_cli_search_margin_none_searches_the_whole_space(checkpoint, targets_fil
 # --------------------------------------------------------------------------- accuracy
 @pytest.mark.slow
 def test_on_the_shipped_run_the_search_ends_below_its_start_at_millimetre_level(tmp_path):
-    """The default search on the trained run: every target ends below its start in loss, the
-    mean error below the start's, and the mean final error is at millimetre level."""
+    """The default search on the trained run: every target ends below its start in loss
+    (eq. 32, what the search minimizes), and the mean final error is at millimetre level.
+
+    The error alone need not fall: from a library start already 0.4 mm away, eq. (32) trades
+    position for a slower final hand (measured on the shipped run: 0.41 mm at the start,
+    0.51 mm at the end, every loss lower)."""
     from neuromotor.pretrained import run_dir
 
     path = tmp_path / "t.csv"
@@ -330,5 +334,6 @@ def test_on_the_shipped_run_the_search_ends_below_its_start_at_millimetre_level(
     r = generalize(run_dir(), path, tmp_path / "out", figures=False)
     for t in r["targets"]:
         assert t["final_loss"] < t["best_loss_per_iteration"][0]
-    assert r["mean_error_mm"] < r["mean_error_mm_per_iteration"][0]
+    start = sum(t["best_loss_per_iteration"][0] for t in r["targets"])
+    assert sum(t["final_loss"] for t in r["targets"]) < 0.5 * start  # measured: 0.33 x
     assert r["mean_error_mm"] < 1.0
