@@ -6,10 +6,9 @@ installed; CI installs it.
 
 from __future__ import annotations
 
-import os
-
 import csv
 import json
+import os
 import subprocess
 import sys
 
