@@ -24,7 +24,7 @@ from torch import nn
 
 from .networks import EXECUTION_STEPS
 from .plant.arm import Arm, ArmState, Trajectory
-from .plant.sampled import rollout_sampled
+from .plant.sampled import rollout_sampled, sample_steps
 from .task import CenterOutTask
 
 __all__ = ["prepare", "execute", "simulate", "Reacher", "Reach", "Outcome", "TrajectoryTerms"]
@@ -194,50 +194,82 @@ class Reacher(nn.Module):
         """Final hand position (batch, 2), m, and velocity (batch, 2), m/s, from x_e0 (batch, N)."""
         return self.arm.hand(self.final_state(x_e0))
 
-    def outcome(self, x_e0: torch.Tensor, targets: torch.Tensor) -> Outcome:
+    def outcome(self, x_e0: torch.Tensor, targets: torch.Tensor, fused: bool = False) -> Outcome:
         """Reaches from x_e0 (batch, N) to targets (batch, 2) m, scored by the task (one rollout).
 
         Every learner and search scores reaches through this method, so a task's loss is the
         same for node perturbation, BPTT, the floor and the generalization search. With
         trajectory costs the loss is eq. (32) plus ``task.trajectory_loss`` (one sampled
         rollout, ``trajectory_terms``).
+
+        Args:
+            x_e0: (batch, N) initial states of the execution network.
+            targets: (batch, 2) targets, m.
+            fused: differentiate the execution network and the plant with the fused adjoint
+                of ``neuromotor.adjoint`` (the same loss; its gradient in a few hundred large
+                operations instead of eager autograd's tens of thousands); for BPTT.
         """
         self._check_batch(x_e0, targets)
         if self.task.trajectory is not None:
-            t = self.trajectory_terms(x_e0, targets)
+            t = self.trajectory_terms(x_e0, targets, fused=fused)
             extra = t.trajectory_loss
             loss = self.task.loss(t.hand_pos, t.hand_vel, targets) + extra  # eq. (32) + costs
             err = self.task.final_error_mm(t.hand_pos, targets)
             return Outcome(loss, err, t.hand_pos, t.hand_vel, extra)
-        p, v = self.final_hand(x_e0)
+        if fused:
+            from .adjoint import fused_execute, fused_states
+
+            z = fused_execute(self.exec_net, x_e0, self.execution_steps)
+            s = fused_states(self.arm, self.start_state(x_e0.shape[0]), z)
+            p, v = self.arm.hand(ArmState(s.q[-1], s.qd[-1], s.activation[-1]))
+        else:
+            p, v = self.final_hand(x_e0)
         loss = self.task.loss(p, v, targets)  # eq. (32)
         return Outcome(loss, self.task.final_error_mm(p, targets), p, v)
 
-    def trajectory_terms(self, x_e0: torch.Tensor, targets: torch.Tensor) -> TrajectoryTerms:
+    def trajectory_terms(
+        self, x_e0: torch.Tensor, targets: torch.Tensor, fused: bool = False
+    ) -> TrajectoryTerms:
         """The final hand and the trajectory terms of reaches from x_e0 (batch, N) to targets.
 
         One record-free rollout that keeps the arm's state every
         ``task.trajectory.sample_every_steps`` steps (``plant.sampled.rollout_sampled``) and the
-        excitations of every step; differentiable. Needs a task with trajectory costs.
+        excitations of every step; differentiable (with ``fused``, by the fused adjoint of
+        ``neuromotor.adjoint``, which keeps every state). Needs a task with trajectory costs.
         """
         cost = self.task.trajectory
         if cost is None:
             raise ValueError("trajectory_terms needs a task with trajectory costs (trajectory=...)")
         self._check_batch(x_e0, targets)
-        z = execute(self.exec_net, x_e0, self.execution_steps)
         start = self.start_state(x_e0.shape[0])
+        every = None
+        if fused:
+            from .adjoint import fused_execute, fused_states
+
+            z = fused_execute(self.exec_net, x_e0, self.execution_steps)
+            every = fused_states(self.arm, start, z)
+            idx = sample_steps(self.execution_steps, cost.sample_every_steps)
+            steps = torch.tensor(idx, dtype=torch.int64)
+            q_s, qd_s = every.q[idx], every.qd[idx]
+        else:
+            z = execute(self.exec_net, x_e0, self.execution_steps)
+            if cost.has_residuals:
+                s = rollout_sampled(self.arm, start, z, cost.sample_every_steps)
+                steps, q_s, qd_s = s.steps, s.q, s.qd
         p_S = self.task.start_hand(dtype=targets.dtype, device=targets.device)
         if cost.has_residuals:
-            s = rollout_sampled(self.arm, start, z, cost.sample_every_steps)
-            S, B = s.q.shape[:2]
-            pos, jac = self.arm.kinematics.position_and_jacobian(s.q.reshape(S * B, 2))
-            vel = (jac @ s.qd.reshape(S * B, 2, 1)).squeeze(-1)
+            S, B = q_s.shape[:2]
+            pos, jac = self.arm.kinematics.position_and_jacobian(q_s.reshape(S * B, 2))
+            vel = (jac @ qd_s.reshape(S * B, 2, 1)).squeeze(-1)
             pos, vel = pos.reshape(S, B, 2), vel.reshape(S, B, 2)
-            time_s = s.steps.to(dtype=targets.dtype, device=targets.device) * self.arm.dt
+            time_s = steps.to(dtype=targets.dtype, device=targets.device) * self.arm.dt
             res = cost.residuals(time_s, pos, vel, p_S, targets)
             p, v = pos[-1], vel[-1]
         else:
-            p, v = self.arm.hand(simulate(self.arm, z, start, record=False))
+            if every is not None:
+                p, v = self.arm.hand(ArmState(every.q[-1], every.qd[-1], every.activation[-1]))
+            else:
+                p, v = self.arm.hand(simulate(self.arm, z, start, record=False))
             res = targets.new_zeros(targets.shape[0], 0)
         return TrajectoryTerms(p, v, res, cost.effort(z))
 

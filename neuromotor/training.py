@@ -273,7 +273,7 @@ def _stream_seed(seed: int, stream: int) -> int:
 def _rollout_batch(learner, n_targets: int) -> int:
     """Episodes per plant rollout of a learner (one update's batch)."""
     if isinstance(learner, BPTTConfig):
-        return learner.repeats * n_targets
+        return learner.repeats * n_targets + learner.random_targets
     if learner.sequential:
         return 1
     extra = n_targets if isinstance(learner.baseline, NoiseFreeBaseline) else 0
@@ -293,7 +293,9 @@ def build(config: TrainingConfig, device: str | torch.device | None = None) -> S
     task = config.task.bind(arm.kinematics)
     if config.compile_plant:  # the fastest measured path for the learner's rollouts
         batch = _rollout_batch(config.learner, len(task.target_names))
-        arm.compile(**fast_compile_options(batch, requires_grad=config.method == "bptt"))
+        # the fused BPTT differentiates with its own adjoint: its forward rollout is no-grad
+        grad = config.method == "bptt" and config.learner.gradient == "autograd"
+        arm.compile(**fast_compile_options(batch, requires_grad=grad))
     exec_net = ExecutionRNN(config.exec_init, generator=config.seed, n_neurons=config.n_neurons)
     prep = PreparationRNN(
         config.prep_init,
@@ -312,9 +314,9 @@ def build(config: TrainingConfig, device: str | torch.device | None = None) -> S
 
 
 def _learner(config: TrainingConfig, s: Setup):
-    if isinstance(config.learner, BPTTConfig):
-        return BPTT(config.learner, s.net, s.reacher, s.targets)
     gen = torch.Generator().manual_seed(_stream_seed(config.seed, 2))
+    if isinstance(config.learner, BPTTConfig):
+        return BPTT(config.learner, s.net, s.reacher, s.targets, gen)
     return NodePerturbation(config.learner, s.net, s.reacher, s.targets, gen)
 
 

@@ -42,13 +42,18 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from ..adjoint import fused_prepare
 from ..rollout import Reacher
-from ._common import learner_inputs
+from ._common import DivergenceGuard, learner_inputs
 
-__all__ = ["BPTTConfig", "BPTT", "SCHEDULES"]
+__all__ = ["BPTTConfig", "BPTT", "SCHEDULES", "GRADIENTS"]
 
 SCHEDULES = ("geometric", "cosine")
 """How the step goes from ``lr`` to ``lr_final`` over the budget."""
+
+GRADIENTS = ("fused", "autograd")
+"""How the gradient is computed: the fused adjoint of ``neuromotor.adjoint``, or eager autograd
+through every operation (the reference; the same gradient to float32 rounding)."""
 
 
 def _positive(name: str, v) -> float:
@@ -85,6 +90,13 @@ class BPTTConfig:
         divergence_ratio: divergence guard (see the module docstring), > 1, or None.
         backoff: step-size factor per reset of the guard, in (0, 1).
         recovery_updates: updates without a reset that undo one back-off.
+        random_targets: targets drawn anew each update, uniformly on the disk of the task's
+            ``radius_m`` around the start hand, rolled out beside the training targets (more
+            reaches per update; 0: the training targets alone). The reported errors and the
+            divergence guard read the training targets only.
+        gradient: ``"fused"`` (the fused adjoint, ``neuromotor.adjoint``: the networks'
+            closed-form adjoints and the plant's batched step Jacobians) or ``"autograd"``
+            (eager autograd through every operation); the same gradient to float32 rounding.
     """
 
     lr: float = 3e-3
@@ -102,8 +114,12 @@ class BPTTConfig:
     divergence_ratio: float | None = None
     backoff: float = 0.5
     recovery_updates: int = 50
+    random_targets: int = 0
+    gradient: str = "fused"
 
     def __post_init__(self) -> None:
+        if self.gradient not in GRADIENTS:
+            raise ValueError(f"gradient must be one of {GRADIENTS}, got {self.gradient!r}")
         _positive("lr", self.lr)
         _positive("eps", self.eps)
         _positive("J_p_lr_factor", self.J_p_lr_factor)
@@ -116,7 +132,12 @@ class BPTTConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int | float) or not (0.0 <= v < 1.0):
                 raise ValueError(f"{name} must be in [0, 1), got {v!r}")
-        for name, low in (("repeats", 1), ("warmup_updates", 0), ("recovery_updates", 1)):
+        for name, low in (
+            ("repeats", 1),
+            ("warmup_updates", 0),
+            ("recovery_updates", 1),
+            ("random_targets", 0),
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {v!r}")
@@ -177,10 +198,17 @@ class BPTT:
         prep_net: ``PreparationRNN`` or ``OneRNN``.
         reacher: the task, the execution network and the arm.
         targets: (n_targets, 2) training targets, m.
+        generator: draws ``config.random_targets`` (CPU; its state is part of ``state_dict``);
+            None: a generator seeded with 0.
     """
 
     def __init__(
-        self, config: BPTTConfig, prep_net: nn.Module, reacher: Reacher, targets: torch.Tensor
+        self,
+        config: BPTTConfig,
+        prep_net: nn.Module,
+        reacher: Reacher,
+        targets: torch.Tensor,
+        generator: torch.Generator | None = None,
     ) -> None:
         self.targets, self.params = learner_inputs(config, BPTTConfig, prep_net, targets)
         self.config = config
@@ -193,13 +221,38 @@ class BPTT:
         ]
         self.optimizer = torch.optim.Adam(groups, lr=c.lr, betas=(c.beta1, c.beta2), eps=c.eps)
         self.updates = 0  # Adam steps taken (the warm-up counts them)
-        self.backoff_scale = 1.0
-        self.best: dict | None = None  # best weights so far and their errors (mm)
-        self.resets = 0
+        self.guard = DivergenceGuard(c.divergence_ratio, c.backoff, c.recovery_updates)
+        self.generator = torch.Generator().manual_seed(0) if generator is None else generator
+
+    @property
+    def backoff_scale(self) -> float:
+        """The divergence guard's step multiplier."""
+        return self.guard.scale
+
+    @property
+    def resets(self) -> int:
+        """How often the divergence guard went back to the best weights."""
+        return self.guard.resets
+
+    @property
+    def best(self) -> dict | None:
+        """The best weights so far and their errors (mm), or None."""
+        return self.guard.best
 
     @property
     def episodes_per_update(self) -> int:
-        return self.config.repeats * self.targets.shape[0]
+        return self.config.repeats * self.targets.shape[0] + self.config.random_targets
+
+    def _random_targets(self) -> torch.Tensor:
+        """``random_targets`` points uniform on the task's disk around the start hand, m."""
+        k = self.config.random_targets
+        task = self.reacher.task
+        ref = self.targets
+        r = task.radius_m * torch.sqrt(torch.rand(k, generator=self.generator, dtype=torch.float64))
+        phi = 2 * math.pi * torch.rand(k, generator=self.generator, dtype=torch.float64)
+        p_S = task.start_hand(dtype=torch.float64)
+        pts = p_S + r[:, None] * torch.stack([torch.cos(phi), torch.sin(phi)], -1)
+        return pts.to(dtype=ref.dtype, device=ref.device)
 
     def step(self, progress: float) -> dict:
         """One Adam step on the mean loss.
@@ -217,20 +270,25 @@ class BPTT:
         c = self.config
         n = self.targets.shape[0]
         targets = self.targets.repeat(c.repeats, 1)
-        x_e0 = self.net.final_state(self.reacher.task.input(targets))
-        outcome = self.reacher.outcome(x_e0, targets)
+        m = len(targets)  # the training targets come first
+        if c.random_targets:
+            targets = torch.cat([targets, self._random_targets()])
+        u = self.reacher.task.input(targets)
+        fused = c.gradient == "fused"
+        x_e0 = fused_prepare(self.net, u) if fused else self.net.final_state(u)
+        outcome = self.reacher.outcome(x_e0, targets, fused=fused)
         loss = outcome.loss  # eq. (32)
         if not torch.isfinite(loss).all():
             raise FloatingPointError("non-finite loss in a BPTT rollout")
-        per_target = loss.detach().view(c.repeats, n).mean(0)
-        error_mm = outcome.error_mm.detach().view(c.repeats, n).mean(0)
+        per_target = loss.detach()[:m].view(c.repeats, n).mean(0)
+        error_mm = outcome.error_mm.detach()[:m].view(c.repeats, n).mean(0)
         info = {
             "episodes": len(targets),
             "loss": float(loss.detach().mean()),
             "noise_free_loss": per_target,
             "noise_free_error_mm": error_mm,
         }
-        if self._diverged(error_mm):
+        if self.guard.check(error_mm, self.params, self.optimizer):
             return {**info, "grad_norm": 0.0, "lr": 0.0, "step_norm": 0.0, "reset": True}
         self.optimizer.zero_grad(set_to_none=True)
         loss.mean().backward()
@@ -255,42 +313,13 @@ class BPTT:
             step_norm = float(torch.sqrt(sum(sq)))
         return {**info, "grad_norm": grad_norm, "lr": lr, "step_norm": step_norm, "reset": False}
 
-    def _diverged(self, error_mm: torch.Tensor) -> bool:
-        """Divergence guard: track the best weights; go back to them on a rise (True)."""
-        c = self.config
-        if c.divergence_ratio is None:
-            return False
-        err = float(error_mm.mean())
-        best = None if self.best is None else float(self.best["error_mm"].mean())
-        if best is None or err < best:
-            self.best = {
-                "error_mm": error_mm.clone(),
-                "params": [p.detach().clone() for p in self.params],
-            }
-        elif err > c.divergence_ratio * best:
-            with torch.no_grad():
-                for p, b in zip(self.params, self.best["params"], strict=True):
-                    p.copy_(b)
-            self.optimizer.state.clear()  # fresh moments and bias correction
-            self.backoff_scale *= c.backoff
-            self.resets += 1
-            return True
-        self.backoff_scale = min(1.0, self.backoff_scale / c.backoff ** (1.0 / c.recovery_updates))
-        return False
-
     def state_dict(self) -> dict:
         """Optimizer, update counter and guard state (not the weights)."""
         return {
             "optimizer": copy.deepcopy(self.optimizer.state_dict()),
             "updates": self.updates,
-            "backoff_scale": self.backoff_scale,
-            "resets": self.resets,
-            "best": None
-            if self.best is None
-            else {
-                "error_mm": self.best["error_mm"].clone(),
-                "params": [p.clone() for p in self.best["params"]],
-            },
+            **self.guard.state_dict(),
+            "generator": self.generator.get_state(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -298,18 +327,8 @@ class BPTT:
         try:
             self.optimizer.load_state_dict(state["optimizer"])
             self.updates = int(state.get("updates", 0))
-            self.backoff_scale = float(state.get("backoff_scale", 1.0))
-            self.resets = int(state.get("resets", 0))
-            best = state.get("best")
-            self.best = (
-                None
-                if best is None
-                else {
-                    "error_mm": best["error_mm"].to(self.params[0].device).clone(),
-                    "params": [
-                        b.to(p).clone() for p, b in zip(self.params, best["params"], strict=True)
-                    ],
-                }
-            )
+            self.guard.load_state_dict(state, self.params)
+            if "generator" in state:
+                self.generator.set_state(state["generator"])
         except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
             raise ValueError(f"BPTT state does not fit this learner: {exc}") from exc

@@ -68,7 +68,7 @@ from torch import nn
 from ..networks import PREPARATION_STEPS, rate
 from ..rollout import Reacher
 from ._common import PARAMS as _PARAMS
-from ._common import learner_inputs
+from ._common import DivergenceGuard, learner_inputs
 
 __all__ = [
     "RunningBaseline",
@@ -474,9 +474,12 @@ class NodePerturbation:
         self.next_target = 0  # sequential mode: targets in turn
         self.last_error_mm: torch.Tensor | None = None  # noise-free errors, previous update
         self.optimizer = None
-        self.backoff_scale = 1.0  # AdamStep.divergence_ratio: step multiplier
-        self.best: dict | None = None  # best weights so far and their noise-free errors (mm)
-        self.resets = 0
+        step = config.step
+        self.guard = DivergenceGuard(
+            step.divergence_ratio if isinstance(step, AdamStep) else None,
+            getattr(step, "backoff", 0.5),
+            getattr(step, "recovery_updates", 50),
+        )
         if isinstance(config.step, AdamStep):
             s = config.step
             groups = [
@@ -688,31 +691,31 @@ class NodePerturbation:
                     p.copy_(b + scale * d)
             return norm * scale
 
+    @property
+    def backoff_scale(self) -> float:
+        """The divergence guard's step multiplier (``AdamStep.divergence_ratio``)."""
+        return self.guard.scale
+
+    @property
+    def resets(self) -> int:
+        """How often the divergence guard went back to the best weights."""
+        return self.guard.resets
+
+    @property
+    def best(self) -> dict | None:
+        """The best weights so far and their noise-free errors (mm), or None."""
+        return self.guard.best
+
     def _diverged(self, error_mm: torch.Tensor | None) -> bool:
-        """Divergence guard (``AdamStep.divergence_ratio``): track the best weights, reset to them.
+        """Divergence guard (``AdamStep.divergence_ratio``, ``learning._common.DivergenceGuard``).
 
         Returns True when the weights were reset (the update is then skipped).
         """
-        s = self.config.step
-        if not isinstance(s, AdamStep) or s.divergence_ratio is None:
+        if self.guard.ratio is None:
             return False
-        err = float(error_mm.mean())
-        best = None if self.best is None else float(self.best["error_mm"].mean())
-        if best is None or err < best:
-            self.best = {
-                "error_mm": error_mm.detach().clone(),
-                "params": [p.detach().clone() for p in self.params],
-            }
-        elif err > s.divergence_ratio * best:
-            with torch.no_grad():
-                for p, b in zip(self.params, self.best["params"], strict=True):
-                    p.copy_(b)
-            self.optimizer.state.clear()  # fresh moments and bias correction
-            self.backoff_scale *= s.backoff
-            self.last_error_mm = self.best["error_mm"].clone()
-            self.resets += 1
+        if self.guard.check(error_mm, self.params, self.optimizer):
+            self.last_error_mm = self.guard.best["error_mm"].clone()
             return True
-        self.backoff_scale = min(1.0, self.backoff_scale / s.backoff ** (1.0 / s.recovery_updates))
         return False
 
     # ------------------------------------------------------------------ checkpoint state
@@ -727,14 +730,7 @@ class NodePerturbation:
             if self.optimizer is None
             else copy.deepcopy(self.optimizer.state_dict()),
             "generator": self.generator.get_state(),
-            "backoff_scale": self.backoff_scale,
-            "resets": self.resets,
-            "best": None
-            if self.best is None
-            else {
-                "error_mm": self.best["error_mm"].clone(),
-                "params": [p.clone() for p in self.best["params"]],
-            },
+            **self.guard.state_dict(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -756,19 +752,7 @@ class NodePerturbation:
             if self.optimizer is not None:
                 self.optimizer.load_state_dict(state["optimizer"])
             self.generator.set_state(state["generator"])
-            self.backoff_scale = float(state.get("backoff_scale", 1.0))
-            self.resets = int(state.get("resets", 0))
-            best = state.get("best")
-            self.best = (
-                None
-                if best is None
-                else {
-                    "error_mm": best["error_mm"].to(self.device).clone(),
-                    "params": [
-                        b.to(p).clone() for p, b in zip(self.params, best["params"], strict=True)
-                    ],
-                }
-            )
+            self.guard.load_state_dict(state, self.params)
         except (KeyError, TypeError, RuntimeError, AttributeError) as exc:
             raise ValueError(f"node-perturbation state does not fit this learner: {exc}") from exc
 
