@@ -36,6 +36,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # scripts/docgen
 
+from docgen import render  # noqa: E402
 from docgen.common import (  # noqa: E402
     DATA,
     OTHERS,
@@ -56,10 +57,19 @@ from docgen.human_like import human_floor  # noqa: E402
 from docgen.machines import fault_tolerance_table, machines_table  # noqa: E402
 from docgen.render import PAGES, render_pages, values  # noqa: E402
 from docgen.results import only_note, results_page  # noqa: E402
-from docgen.verdicts import Verdict, verdict_block, verdicts  # noqa: E402
+from docgen.verdicts import PAPER as PAPER_STATUSES  # noqa: E402
+from docgen.verdicts import (  # noqa: E402
+    Verdict,
+    classify,
+    robustness_notes,
+    verdict_block,
+    verdict_summary,
+    verdicts,
+)
 
 __all__ = [
-    "DATA", "OTHERS", "PAGES", "ROOT", "Verdict", "_eq32_gamma", "_plane", "_plane_speeds",
+    "DATA", "OTHERS", "PAGES", "PAPER_STATUSES", "classify", "render", "robustness_notes",
+    "verdict_summary", "ROOT", "Verdict", "_eq32_gamma", "_plane", "_plane_speeds",
     "fault_tolerance_table", "generalization_results", "generalization_values", "human_floor",
     "load_data", "load_others", "load_run", "machines_table", "only_note", "render_pages",
     "results_page", "rho_table", "values", "verdict_block", "verdicts",

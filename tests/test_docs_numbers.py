@@ -148,35 +148,52 @@ MORE_SEEDS = {  # fault tolerance on seeds 1 and 2, measured by older code
 }
 
 
-def test_verdicts_need_every_seed_and_every_machine():
+def test_verdicts_are_classified_on_this_runs_seeds():
     s = _summary()
     st = _status(rp.verdicts(s, []))
     assert st["fig4"] == "reproduced"  # 0.5, 0.9, 1.2 <= 1.60
-    assert st["fig7"] == "reproduced" and st["fig10"] == "not"
-    assert st["fig8"] == "not"  # 0.8 > 0.75 on one seed, although the mean 0.67 is below
+    assert st["fig7"] == "reproduced" and st["fig10"] == "not"  # idw never faster
+    assert st["fig8"] == "partly"  # 0.8 > 0.75 on one seed, although the mean 0.67 is below
     assert st["fig8-box"] == "deviation"  # in the box every seed is below 0.75
-    assert st["fig11-8-paper"] == st["fig11-4-paper"] == "not"  # measured on seed 0 only
+    assert st["fig8-default"] == "deviation"  # library start, gradient search, both target sets
+    assert st["fig11-8-paper"] == st["fig11-4-paper"] == "partly"  # measured on seed 0 only
     assert st["fig11-8-library"] == "deviation"  # 0.5, 0.6, 0.9 < 1
-    assert st["fig11-4-library"] == "not"  # 1.2 mm for A, C, E, G on seed 1
-    assert st["fig12-reaches"] == "not"  # seed 0 only
-    assert st["execution-network"] == st["learning-rule"] == "deviation"
+    assert st["fig11-4-library"] == "partly"  # 1.2 mm for A, C, E, G on seed 1: 2 of 3 seeds
+    assert st["fig12-reaches"] == "trend"  # the paper gives no number: the sign is the claim
+    assert st["fig5-9"] == "trend"
+    assert st["goal-spearman"] == "unmet"  # rho <= -0.8 on seed 0 only: too few seeds
     assert st["default-search"] == st["bptt"] == st["human-like"] == "met"
     assert st["human-like-new"] == "met"
-    # more seeds of the fault-tolerance analysis: ρ <= -0.8 on all three makes it a yes
-    assert _status(rp.verdicts(s, [MORE_SEEDS]))["fig12-reaches"] == "deviation"
-    # another machine's mean above the mark turns a yes into a no
+    assert set(st.values()) <= set(rp.PAPER_STATUSES) | {"met", "unmet"}
+    # runs of older code and of other machines decide nothing
     other = {"label": "machine B", "kind": "machine", "paper_bounded_mean_error_mm": 1.43}
-    other["paper_bounded_std_error_mm"] = 3.0
-    st = _status(rp.verdicts(s, [other]))
-    assert st["fig8-box"] == "not"
-    # a seed above the mark on another machine turns the Fig. 4 yes into a no
     other["learning_mean_error_mm_per_seed"] = [0.5, 1.7, 0.4]
-    assert _status(rp.verdicts(s, [other]))["fig4"] == "not"
+    assert _status(rp.verdicts(s, [MORE_SEEDS, other])) == st
+    # every seed of this run analysed by today's code: the project's mark can be met
+    F = s["results"]["fault_tolerance"]["trajectory"]
+    F["spearman_rho_by_training_seed"] = {"1": {"1.0": -0.9, "4.0": -0.82}, "2": {"4.0": -0.9}}
+    assert _status(rp.verdicts(s, []))["goal-spearman"] == "met"
+    F["spearman_rho"] = {"1.0": 0.1, "4.0": -0.85}  # a positive rho: the trend is missed
+    assert _status(rp.verdicts(s, []))["fig12-reaches"] == "not"
+    # every seed above the mark: not reproduced, with the measured reason linked
+    s["results"]["learning"]["mean_error_mm_per_seed"] = [1.7, 1.8, 2.0]
+    s["results"]["generalization"]["paper_tuned"]["per_seed_mm"] = [2.1, 2.5, 2.2]
+    vs = {v.key: v for v in rp.verdicts(s, [])}
+    assert vs["fig4"].status == vs["fig8"].status == "not"
+    assert "#choosing-the-defaults" in vs["fig8"].text
     # a paper-literal Fig. 11 measured on every seed, all below 1 mm, is a yes
     s["results"]["generalization"]["fig11_paper"] = {b: [0.5, 0.6, 0.7] for b in
                                                      ("all", "A,C,E,G", "B,D,F,H")}  # fmt: skip
     st = _status(rp.verdicts(s, []))
     assert st["fig11-8-paper"] == st["fig11-4-paper"] == "reproduced"
+
+
+def test_classify():
+    assert rp.classify([True, True, True], 3) == "reproduced"
+    assert rp.classify([True, True, True], 3, deviation=True) == "deviation"
+    assert rp.classify([True, False, True], 3) == "partly"
+    assert rp.classify([True], 3) == rp.classify([False], 3) == "partly"  # too few seeds
+    assert rp.classify([False, False, False], 3) == "not"
 
 
 def test_goals_beyond_the_paper_fail_on_one_seed_or_too_few():
@@ -196,22 +213,48 @@ def test_goals_beyond_the_paper_fail_on_one_seed_or_too_few():
     assert _status(rp.verdicts(s, []))["default-search"] == "unmet"  # held-out mean 0.7
 
 
-def test_verdict_texts_show_the_spread():
+def test_verdict_texts_and_the_box():
     s = _summary()
     other = {"label": "machine B", "kind": "machine", "code": "commit abc"}
     other["learning_mean_error_mm_per_seed"] = [0.3, 1.1, 0.4]
     text = {v.key: v.text for v in rp.verdicts(s, [other])}
-    assert "0.50-1.20 mm per seed, 0.30-1.10 on machine B (commit abc)" in text["fig4"]
-    text = {v.key: v.text for v in rp.verdicts(s, [MORE_SEEDS])}
-    assert "seed 0; seeds 1, 2 by commit abc" in text["fig12-reaches"]
-    box = rp.verdict_block(s, [other], "docs")
+    assert "0.50-1.20 mm per seed;" in text["fig4"] and "machine B" not in text["fig4"]
+    assert "met on 2 of 3" in text["fig11-4-library"]
+    box = rp.verdict_block(s, [other, MORE_SEEDS], "docs")
     assert box.startswith('!!! abstract "What is reproduced"')
-    assert box.index("**Reproduced**") < box.index("**Not reproduced**")
-    assert box.index("**Not reproduced**") < box.index("**Beyond the paper")
+    order = ["rests on two documented deviations", "**Reproduced**",
+             "**Reproduced with a documented deviation**", "**Trend reproduced",
+             "**Partly, or too few seeds**", "**Not reproduced**", "**The project's own goals",
+             "**Robustness notes**"]  # fmt: skip
+    pos = [box.index(x) for x in order]
+    assert pos == sorted(pos)
     assert "**met**: The default search" in box
+    assert "Machine B (commit abc): Fig. 4 0.30-1.10 mm per seed" in box
+    assert "More seeds (commit abc): Fig. 12 along the reaches, seeds 1, 2" in box
     readme = rp.verdict_block(s, [other], "readme")
     assert all(line.startswith(">") for line in readme.splitlines())
     assert "](docs/deviations.md)" in readme and "](deviations.md)" in box
+    short = rp.verdict_summary(s, [other], "readme").splitlines()
+    assert len(short) == 6 and short[0].startswith("- **Reproduced**: Fig. 4")
+    assert short[-1] == "- **The project's own goals** beyond the paper: 4 of 5 met."
+
+
+def test_inline_markers_never_start_a_line(tmp_path, monkeypatch):
+    page = tmp_path / "page.md"
+    page.write_text(
+        "took\n<!-- generated:reproduction-minutes -->1<!-- /generated:reproduction-minutes -->\n"
+    )
+    monkeypatch.setattr(rp.render, "ROOT", tmp_path)
+    monkeypatch.setattr(rp.render, "PAGES", {"page.md": "docs"})
+    with pytest.raises(SystemExit, match="starts a line"):
+        rp.render_pages(_summary(), [])
+    page.write_text(
+        "took <!-- generated:reproduction-minutes -->1<!-- /generated:reproduction-minutes -->\n"
+    )
+    assert (
+        "took <!-- generated:reproduction-minutes -->10<"
+        in rp.render_pages(_summary(), [])["page.md"]
+    )
 
 
 def test_machines_table_and_values():
@@ -287,7 +330,7 @@ def test_data_files_hold_what_the_pages_need():
     # a copy with one seed over the mark flips the Fig. 4 verdict: the box is data-driven
     flipped = copy.deepcopy(data)
     flipped["results"]["learning"]["mean_error_mm_per_seed"][0] = 2.0
-    assert _status(rp.verdicts(flipped, others))["fig4"] == "not"
+    assert _status(rp.verdicts(flipped, others))["fig4"] == "partly"
 
 
 def test_generalization_and_human_like_blocks_follow_the_data():

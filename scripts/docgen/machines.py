@@ -112,3 +112,24 @@ def fault_tolerance_table(summary: dict, others: list[dict]) -> str:
             out.append(f"| {o.get('spearman_training_seed', 0)}, {o['label']}{_code(o)} | "
                        f"{label['trajectory']} | {r} | - |")  # fmt: skip
     return "\n".join(out)
+
+
+def fault_tolerance_values(summary: dict, others: list[dict]) -> dict[str, str]:
+    """Spearman rho's span per Gramian: this run's seeds, and the seeds older code analysed."""
+    from .common import _rho_span
+
+    F = summary["results"].get("fault_tolerance", {})
+    out = {}
+    for g, name in (("linearized", "rho-paper"), ("trajectory", "rho-reaches")):
+        if g not in F:
+            continue
+        here = list(_norms(F[g]["spearman_rho"]).values())
+        text = f"{_rho_span(here)} (seed {F[g]['training_seed']}"
+        for o in others:
+            by = o.get("spearman_rho_by_training_seed", {})
+            rho = [r for d in by.values() for r in d.get(g, {}).values()]
+            if o.get("kind") == "seeds" and rho:
+                ss = " and ".join(sorted(by, key=int))
+                text += f"; {_rho_span(rho)} on seeds {ss}, older code{_code(o)}"
+        out[name] = text + ")"
+    return out
