@@ -2,6 +2,8 @@ site_name: neuromotor
 site_description: Motor-cortex-inspired control of a differentiable musculoskeletal arm in PyTorch
 repo_name: neuromotor
 strict: true
+validation:
+  anchors: warn  # a link to a missing heading fails the strict build
 theme:
   name: material
   font: false  # system fonts: the site loads nothing from outside itself
@@ -50,9 +52,9 @@ nav:
   - Notation: notation.md
   - Validation against OpenSim: validation.md
   - The execution network: execution_network.md
-  - Motion learning: learning.md
+  - "Motion learning: the method": learning.md
   - Experiments:
-      - Motion learning (Figs. 4-7): experiments/motion_learning.md
+      - "Motion learning: the experiments (Figs. 4-7)": experiments/motion_learning.md
       - Rapid generalization (Figs. 8-11): experiments/generalization.md
       - Fault tolerance (Fig. 12): experiments/fault_tolerance.md
       - Human-like reaches: human_like.md
