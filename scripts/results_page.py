@@ -56,7 +56,7 @@ from docgen.generalization import (  # noqa: E402
 from docgen.human_like import human_floor  # noqa: E402
 from docgen.machines import fault_tolerance_table, machines_table  # noqa: E402
 from docgen.render import PAGES, render_pages, values  # noqa: E402
-from docgen.results import only_note, results_page  # noqa: E402
+from docgen.results import only_note, results_markdown, results_page  # noqa: E402
 from docgen.verdicts import PAPER as PAPER_STATUSES  # noqa: E402
 from docgen.verdicts import (  # noqa: E402
     Verdict,
@@ -72,7 +72,7 @@ __all__ = [
     "verdict_summary", "ROOT", "Verdict", "_eq32_gamma", "_plane", "_plane_speeds",
     "fault_tolerance_table", "generalization_results", "generalization_values", "human_floor",
     "load_data", "load_others", "load_run", "machines_table", "only_note", "render_pages",
-    "results_page", "rho_table", "values", "verdict_block", "verdicts",
+    "results_markdown", "results_page", "rho_table", "values", "verdict_block", "verdicts",
 ]  # fmt: skip
 
 
@@ -94,7 +94,9 @@ def main(argv: list[str] | None = None) -> int:
     summary = load_data()
     others = load_others(summary=summary)
     stale = []
-    for rel, text in render_pages(summary, others).items():
+    pages = render_pages(summary, others)
+    pages["docs/results.md"] = results_markdown(summary, others)
+    for rel, text in pages.items():
         if (ROOT / rel).read_text() != text:
             stale.append(rel)
             if not args.check:

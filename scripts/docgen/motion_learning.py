@@ -161,3 +161,20 @@ def compare_table(summary: dict) -> str:
         err = ", ".join(f"{v:.1f}" for v in C["final_mean_error_mm"][name])
         rows.append([f"{name} (seeds {', '.join(map(str, seeds))})"] + cells + [f"{err} mm"])
     return _table(head, rows)
+
+
+def bptt_values(summary: dict) -> dict[str, str]:
+    """The wall time of BPTT's default budget, from the learner comparison's full-budget runs."""
+    if not LEARNER.exists():
+        return {}
+    runs = json.loads(LEARNER.read_text())["runs"].get("BPTT", [])
+    if not runs:
+        return {}
+    full = max(r["episodes"] for r in runs)
+    t = [r["wall_time_s"] for r in runs if r["episodes"] == full]
+    seeds = [str(r["seed"]) for r in runs if r["episodes"] == full]
+    word = "seed" if len(seeds) == 1 else "seeds"
+    return {
+        "bptt-default-time": f"{_int(min(t))}-{_int(max(t))} s on one thread for {word} "
+        f"{', '.join(seeds)} of the learner comparison, on two shared cores"
+    }

@@ -9,7 +9,13 @@ from .execution_network import floor_table, floor_values
 from .generalization import generalization_results, generalization_values, rho_table
 from .human_like import human_floor
 from .machines import fault_tolerance_table, fault_tolerance_values, machines_table
-from .motion_learning import compare_table, learning_table, learning_values, untrained_table
+from .motion_learning import (
+    bptt_values,
+    compare_table,
+    learning_table,
+    learning_values,
+    untrained_table,
+)
 from .verdicts import verdict_block, verdict_summary
 
 PAGES = {
@@ -18,6 +24,7 @@ PAGES = {
     "docs/howto.md": "docs",
     "docs/deviations.md": "docs",
     "docs/execution_network.md": "docs",
+    "docs/learning.md": "docs",
     "docs/experiments/motion_learning.md": "docs",
     "docs/experiments/fault_tolerance.md": "docs",
     "docs/experiments/generalization.md": "docs",
@@ -58,6 +65,7 @@ def values(summary: dict, others: list[dict]) -> dict[str, str]:
     out.update(generalization_values(summary))
     out.update(learning_values(summary))
     out.update(floor_values(summary))
+    out.update(bptt_values(summary))
     out.update(fault_tolerance_values(summary, others))
     return out
 

@@ -33,6 +33,23 @@ def results_page(summary: dict, others: list[dict], run: Path) -> str:
         old.unlink()
     for name in summary["figures"]:
         shutil.copyfile(run / "figures" / name, dest / name)
+    return results_markdown(summary, others)
+
+
+def _episodes(summary: dict) -> str:
+    """Episodes per main run as trained (whole updates), e.g. ``420 160``."""
+    e = summary["results"].get("learning", {}).get("episodes")
+    v = e[0] if e else summary["settings"]["learning"]["episodes"]
+    return f"{v:,}".replace(",", " ")
+
+
+def _pm(text: str) -> str:
+    """The reproduction's "+-" as "±"."""
+    return text.replace("+-", "±")
+
+
+def results_markdown(summary: dict, others: list[dict]) -> str:
+    """docs/results.md from the data alone (the figures already in docs/figures/results/)."""
     mark = {True: "yes", False: "**no**", None: "-"}
     s = summary["settings"]
     lines = [
@@ -40,7 +57,7 @@ def results_page(summary: dict, others: list[dict], run: Path) -> str:
         "",
         f"The numbers and figures of one {'quick' if summary.get('quick') else 'full'} "
         f"`neuromotor reproduce` run ({'--quick' if summary.get('quick') else 'default'} "
-        f"settings: seeds {', '.join(map(str, s['seeds']))}, {s['learning']['episodes']} "
+        f"settings: seeds {', '.join(map(str, s['seeds']))}, {_episodes(summary)} "
         "episodes per "
         f"main run), on {summary['machine']}, torch {summary['torch']}, one thread per run, "
         f"{summary['workers']} runs in parallel; total wall time "
@@ -51,7 +68,7 @@ def results_page(summary: dict, others: list[dict], run: Path) -> str:
     ]
     for row in summary["rows"]:
         lines.append(
-            f"| {row['experiment']} | {row['paper']} | {row['measured']} | "
+            f"| {row['experiment']} | {_pm(row['paper'])} | {_pm(row['measured'])} | "
             f"{only_note(row['setting'], s['seeds'])} | "
             f"{mark[row['meets']]} |"
         )
@@ -68,8 +85,9 @@ def results_page(summary: dict, others: list[dict], run: Path) -> str:
         "A run repeats bit for bit on the same machine, torch build and thread count. On another "
         "CPU the floating-point rounding differs, training is chaotic, and the same code and "
         "seeds give different numbers. The verdicts at the top of the README and of the home "
-        "page count every run below; a run of older code shows only the numbers that today's "
-        "code measures the same way (its note says which code).",
+        "page count only this run; the other runs below are robustness notes, and a run of "
+        "older code shows only the numbers that today's code measures the same way (its note "
+        "says which code).",
         "",
         machines_table(summary, others),
         "",
