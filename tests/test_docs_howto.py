@@ -54,7 +54,8 @@ def _expand(text: str, env: dict) -> str:
 def run_block(block: str, cwd: Path, env: dict, runs: bool = True) -> None:
     """Run one shell block of the page in-process (see the module docstring).
 
-    ``runs=False`` skips the ``neuromotor`` lines that do work (all but ``--show-config``).
+    ``runs=False`` skips the ``neuromotor`` lines that do work (all but ``--show-config``,
+    ``--dry-run`` and ``simulate``, which take seconds).
     """
     from neuromotor.cli import main
 
@@ -83,7 +84,8 @@ def run_block(block: str, cwd: Path, env: dict, runs: bool = True) -> None:
             assert m[2] in text, f"grep: {m[2]!r} not in {m[3]}"
         elif line.startswith("neuromotor "):
             args = shlex.split(_expand(line[len("neuromotor ") :], env))
-            if not runs and "--show-config" not in args:
+            quick = "--show-config" in args or "--dry-run" in args or args[:1] == ["simulate"]
+            if not runs and not quick:
                 continue
             target = None
             if ">" in args:
@@ -112,6 +114,10 @@ def _check_configs(d: Path) -> None:
     assert mine["learner"]["noise_draws"] == 32 and mine["learner"]["step"]["lr"] == 0.005
     assert mine["episodes"] == 200_000
     assert json.loads((d / "mine_seed3.json").read_text())["seed"] == 3
+    # the simulation from the excitations file: 0.3 s reported every 2 ms
+    rows = (d / "sim.csv").read_text().splitlines()
+    assert len(rows) == 1 + 151 and rows[0].startswith("time_s,shoulder_elv_deg,elbow_flexion_deg")
+    assert (d / "sim.png").stat().st_size > 10_000
 
 
 def _check_results(d: Path) -> None:
@@ -128,7 +134,7 @@ def _check_results(d: Path) -> None:
 
 def _run_page(d: Path, monkeypatch, runs: bool) -> None:
     blocks = shell_blocks(PAGE.read_text())
-    assert len(blocks) == 4, "update this test when howto.md gains or loses a shell block"
+    assert len(blocks) == 6, "update this test when howto.md gains or loses a shell block"
     monkeypatch.chdir(d)
     monkeypatch.setenv("MPLBACKEND", "Agg")
     torch.set_num_threads(1)

@@ -174,7 +174,20 @@ def bptt_values(summary: dict) -> dict[str, str]:
     t = [r["wall_time_s"] for r in runs if r["episodes"] == full]
     seeds = [str(r["seed"]) for r in runs if r["episodes"] == full]
     word = "seed" if len(seeds) == 1 else "seeds"
+    reached = [r for r in runs if r.get("first_1mm_episode") is not None]
+    ep = [r["first_1mm_episode"] for r in reached]
     return {
         "bptt-default-time": f"{_int(min(t))}-{_int(max(t))} s on one thread for {word} "
-        f"{', '.join(seeds)} of the learner comparison, on two shared cores"
+        f"{', '.join(seeds)} of the learner comparison, on two shared cores",
+        "bptt-converged": f"{len(reached)} of {len(runs)} seeds ("
+        + ", ".join(str(r["seed"]) for r in runs)
+        + ") reached 1 mm"
+        + (f", after {_int(min(ep))} to {_int(max(ep))} episodes" if ep else "")
+        + f"; final errors {_mm(min(r['final_error_mm'] for r in runs))} to "
+        f"{_mm(max(r['final_error_mm'] for r in runs))} mm; budgets: "
+        + "; ".join(
+            f"{_int(e)} episodes for seeds "
+            + ", ".join(str(r["seed"]) for r in runs if r["episodes"] == e)
+            for e in sorted({r["episodes"] for r in runs})
+        ),
     }
