@@ -4,27 +4,23 @@
     python scripts/results_page.py             # the pages again, from docs/data/ (no run needed)
     python scripts/results_page.py --check     # exit 1 if a page differs from what docs/data/ gives
 
-With RUN_DIR it writes:
+With RUN_DIR it writes ``docs/data/reproduction.json`` (the run's ``summary.json``, plus what
+the pages need from the run's folders), the one source of every number below, and copies the
+run's figures to ``docs/figures/results/``.
 
-- ``docs/data/reproduction.json``: the run's ``summary.json`` (plus what the pages need from the
-  run's folders, e.g. per-seed verdicts), the one source of every number below;
-- ``docs/results.md`` and ``docs/figures/results/``: the summary table, the spread over machines
-  and every figure with its caption, in the paper's order.
-
-With or without RUN_DIR it rewrites, between ``<!-- generated:NAME -->`` and
-``<!-- /generated:NAME -->`` markers, the blocks of the pages of ``PAGES``: ``verdicts`` (what is
-reproduced, what is not, what holds only with a deviation, what has no mark in the paper, and
-the project's own goals beyond it), ``machines`` (this run beside the runs of
-``docs/data/other_runs.json``), ``fault-tolerance``, ``rho-table`` and
-``generalization-results`` (docs/experiments/generalization.md), ``human-floor``
-(docs/human_like.md) and inline values such as ``reproduction-minutes`` or ``plane-price``.
-``docs/data/other_runs.json`` holds results measured elsewhere (a
-second machine, more seeds): a verdict is "reproduced" only when every seed of every run meets
-the paper's mark, so a "yes" that flips on another machine is not a yes.
+With or without RUN_DIR it rewrites ``docs/results.md`` (the summary table, the spread over
+machines, every figure with its caption) and, between ``<!-- generated:NAME -->`` and
+``<!-- /generated:NAME -->`` markers, the blocks of the pages of ``PAGES``: ``verdicts`` and
+``verdict-summary`` (the paper's claims classified on this run's seeds, the project's own goals,
+and the robustness notes of ``docs/data/other_runs.json``: runs of older code or on other
+machines, which decide no verdict), ``machines``, the tables of the experiment pages, and inline
+values such as ``reproduction-minutes``. An inline value's marker never starts a line (Markdown
+would split the paragraph there); the script refuses a page where one does.
 
 The code lives in ``scripts/docgen/``, one module per page (``verdicts``, ``machines``,
-``motion_learning``, ``generalization``, ``human_like``, ``results``; ``render`` fills the
-blocks in, ``common`` reads the data and formats numbers); this script is its command line.
+``motion_learning``, ``execution_network``, ``generalization``, ``human_like``, ``results``;
+``render`` lists the pages and fills the blocks in, ``common`` reads the data and formats
+numbers); this script is its command line.
 """
 
 from __future__ import annotations

@@ -1,12 +1,14 @@
-"""The numbers of the docs come from one source, and the verdicts follow the every-seed rule.
+"""The numbers of the docs come from one source, and the verdicts are classified fairly.
 
-- The generated blocks of README.md, docs/index.md, docs/howto.md,
-  docs/experiments/fault_tolerance.md, docs/experiments/generalization.md and docs/human_like.md
-  are what ``scripts/results_page.py`` renders from
-  ``docs/data/`` (a page edited by hand, or data changed without rerunning the script, fails).
-- The verdict logic is checked on hand-made results: a claim met on every seed, one missed, one
-  met here but missed on another machine, one measured on one seed only; the project's goals
-  beyond the paper (default search, BPTT, human-like reaches) met and missed the same way.
+- The generated blocks of the pages of ``PAGES`` (README.md, docs/index.md, the how-to, the
+  experiment pages, the execution-network, deviations, learning and human-like pages) and
+  docs/results.md are what ``scripts/results_page.py`` renders from ``docs/data/`` (a page
+  edited by hand, or data changed without rerunning the script, fails); an inline marker never
+  starts a line.
+- The verdict logic is checked on hand-made results: a claim met on every seed, one met on some
+  seeds, one measured on one seed only, one missed on every seed, a trend the paper gives no
+  number for; runs of older code or on other machines change no verdict; the project's goals
+  beyond the paper (default search, BPTT, human-like reaches, Fig. 12's rho) met and missed.
 - Numbers quoted by hand on the pages owned here (Fig. 6 angles, Tables I and II, the untrained
   preparation state, the performance figures the README quotes) are checked against the code or
   against the page that measures them.
@@ -43,6 +45,7 @@ def test_generated_blocks_are_current():
     data = rp.load_data()
     pages = rp.render_pages(data, rp.load_others(summary=data))
     assert set(pages) == set(rp.PAGES)  # every page of PAGES has generated blocks
+    pages["docs/results.md"] = rp.results_markdown(data, rp.load_others(summary=data))
     stale = [rel for rel, text in pages.items() if (ROOT / rel).read_text() != text]
     assert not stale, f"run `python scripts/results_page.py` (stale: {stale})"
 
@@ -429,6 +432,25 @@ def test_no_internal_language_on_these_pages():
         text = (ROOT / rel).read_text()
         hits = re.findall(r"[^.\n]*\bissues?\b[^.\n]*", text, re.I)
         assert not hits, f"{rel}: {hits}"
+
+
+# words about how the project was made, not about the library (docs/performance.md is kept by
+# another page's owner and not checked here)
+_INTERNAL = r"goals of section|\bthe lead\b|plant issue|development runs?\b|developed on"
+
+
+def test_no_placeholders_or_internal_wording_on_the_site():
+    pages = ["README.md"] + sorted(
+        str(p.relative_to(ROOT))
+        for p in (ROOT / "docs").rglob("*.md")
+        if p.name != "performance.md"
+    )
+    for rel in pages:
+        text = (ROOT / rel).read_text()
+        assert not re.findall(r"^(RESULTS|PRESET|FLOOR)$", text, re.M), rel
+        hits = re.findall(rf"[^.\n]*(?:{_INTERNAL})[^.\n]*", text, re.I)
+        assert not hits, f"{rel}: {hits}"
+        assert "+-" not in text.replace("`", ""), f"{rel}: '+-' where the site writes '±'"
 
 
 def test_floor_figure_data():
