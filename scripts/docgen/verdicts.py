@@ -148,19 +148,6 @@ def verdicts(summary: dict, others: list[dict] | None = None) -> list[Verdict]:
     G = R.get("generalization")
     if G:
         out += _generalization_verdicts(G, seeds)
-    U = R.get("untrained_targets")
-    if U:
-        out.append(
-            Verdict(
-                "fig6",
-                "trend",
-                f"Fig. 6, {U['n_targets']} untrained targets on the circle are reached in the "
-                f"right direction: {_mm(U['mean_error_mm'])} ± {_mm(U['std_error_mm'])} mm "
-                f"(per seed {_span(U['mean_error_mm_per_seed'])}); the paper shows the reaches "
-                "without a number.",
-                "Fig. 6",
-            )
-        )
     if "learning" in R:
         circles = ""
         if G and "circles_mean_error_mm" in G:
@@ -178,6 +165,19 @@ def verdicts(summary: dict, others: list[dict] | None = None) -> list[Verdict]:
                 f"execution (seeds {', '.join(map(str, seeds))}){circles}: figures, no number in "
                 "the paper.",
                 "Figs. 5 and 9",
+            )
+        )
+    U = R.get("untrained_targets")
+    if U:
+        out.append(
+            Verdict(
+                "fig6",
+                "trend",
+                f"Fig. 6, {U['n_targets']} untrained targets on the circle are reached in the "
+                f"right direction: {_mm(U['mean_error_mm'])} ± {_mm(U['std_error_mm'])} mm "
+                f"(per seed {_span(U['mean_error_mm_per_seed'])}); the paper shows the reaches "
+                "without a number.",
+                "Fig. 6",
             )
         )
     F = R.get("fault_tolerance")
@@ -254,7 +254,7 @@ def _generalization_verdicts(G: dict, seeds: list[int]) -> list[Verdict]:
             f"targets after {it} iterations: {_span(e)} mm {_k_of_n(oks, seeds)} (held-out "
             f"targets {_span(h)}); paper {FIG8_MM} ± 0.67 mm"
             + (f". Why: {why}." if status != "reproduced" else "."),
-            "Fig. 8 with the paper's pipeline",
+            f"Fig. 8 with the paper's pipeline ({_span(e)} mm per seed against {FIG8_MM})",
         )
     )
     out.append(
