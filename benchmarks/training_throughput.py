@@ -105,6 +105,9 @@ def _child(args) -> dict:
     torch.set_num_threads(args.threads)
     t0 = time.perf_counter()
     learner = _learner(args.only, args.draws, args.compliant, args.compile, args.batch)
+    # at the initial weights: Adam's first steps move each weight by about the step size
+    # whatever its gradient, so two runs that differ by rounding part ways within a few updates
+    initial_gradient = _gradient(learner) if isinstance(learner, BPTT) and args.batch == 8 else None
     for _ in range(args.warmup):
         learner.step(0.0)
     warmup_s = time.perf_counter() - t0
@@ -122,8 +125,8 @@ def _child(args) -> dict:
     if isinstance(learner, BPTT):
         out["seconds_per_reach"] = out["seconds_per_update"] / out["episodes_per_update"]
         out.update(_bptt_breakdown(learner, args.updates))
-        if args.batch == 8:
-            out["gradient"] = _gradient(learner).tolist()
+        if initial_gradient is not None:
+            out["gradient"] = initial_gradient.tolist()
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     return out
 
@@ -259,7 +262,7 @@ def main(argv=None) -> dict:
         a, b = grads["bptt"], grads["bptt-autograd"]
         diff = float((a - b).abs().max() / b.abs().max())
         results["fused_vs_autograd_gradient"] = {"max_abs_diff_over_max": diff}
-        print(f"fused against autograd gradient at the first timed weights: {diff:.2e} (max/max)")
+        print(f"fused against autograd gradient at the initial weights: {diff:.2e} (max/max)")
     out = {"machine": info, "results": results}
     if args.json:
         with open(args.json, "w") as f:

@@ -277,3 +277,43 @@ def test_untuned_and_default_configurations():
     assert plain.lr == 3e-3 and plain.lr_final is None and plain.max_grad_norm is None
     assert plain.divergence_ratio is None and plain.error_reference_mm is None
     assert BPTTConfig.default() != plain
+
+
+@pytest.mark.parametrize("gradient", ["fused", "autograd"])
+def test_step_follows_the_whole_loss_with_trajectory_costs(arm64, gradient):
+    """With trajectory costs the step's gradient is that of eq. (32) plus the costs: its norm
+    equals autograd's of the whole loss and differs from eq. (32)'s alone."""
+    from neuromotor.trajectory import TrajectoryCost
+
+    costs = TrajectoryCost(duration_s=0.04, onset_s=0.01, effort_m2=1e-4, jerk_s6=1e-12)
+    task = CenterOutTask(arm64.kinematics, trajectory=costs)
+    net, reacher = _setup(task, arm64)
+    targets = task.targets(dtype=F64)[[0, 3, 5]]
+    params = [net.J_p, net.B_p, net.b_p]
+    o = reacher.outcome(net.final_state(task.input(targets)), targets)
+    whole = torch.autograd.grad(o.loss.mean(), params, retain_graph=True)
+    alone = torch.autograd.grad((o.loss - o.trajectory_loss).mean(), params)
+    norm = lambda gs: float(torch.sqrt(sum((g**2).sum() for g in gs)))  # noqa: E731
+    assert abs(norm(whole) - norm(alone)) > 0.02 * norm(whole)  # the costs matter: 8.3%
+    out = BPTT(BPTTConfig(lr=1e-5, gradient=gradient), net, reacher, targets).step(0.0)
+    assert out["grad_norm"] == pytest.approx(norm(whole), rel=1e-14)  # measured 0 (both)
+
+
+def test_random_targets_add_reaches_and_resume(task64, arm64):
+    targets = task64.targets(dtype=F64)[[0, 3]]
+    cfg = BPTTConfig(lr=1e-3, random_targets=5)
+    net, reacher = _setup(task64, arm64)
+    a = BPTT(cfg, net, reacher, targets, torch.Generator().manual_seed(7))
+    pts = a._random_targets()
+    p_S = task64.start_hand(dtype=F64)
+    assert pts.shape == (5, 2) and bool(((pts - p_S).norm(dim=-1) <= task64.radius_m).all())
+    assert a.episodes_per_update == 7
+    out = a.step(0.0)
+    assert out["episodes"] == 7 and out["noise_free_error_mm"].shape == (2,)
+    state = a.state_dict()
+    nxt = a._random_targets()
+    b = BPTT(cfg, net, reacher, targets, torch.Generator().manual_seed(99))
+    b.load_state_dict(state)
+    assert torch.equal(b._random_targets(), nxt)  # the generator's state is resumed
+    with pytest.raises(ValueError, match="random_targets"):
+        BPTTConfig(random_targets=-1)
