@@ -553,13 +553,13 @@ def _add_reproduce(sub) -> None:
     p.set_defaults(func=_run_reproduce)
 
 
-def _add_executor(p, what: str, default: str = "local") -> None:
+def _add_executor(p, what: str) -> None:
     p.add_argument(
         "--executor",
         choices=["local", "ray"],
-        default=default,
-        help=f"where {what} run: local worker processes, or one Ray task each (needs the "
-        f"cluster extra) (default {default})",
+        default="local",
+        help=f"where {what} run: local worker processes (the default, no Ray needed), or one "
+        "Ray task each (ray: needs the cluster extra)",
     )
     p.add_argument(
         "--address",
@@ -572,7 +572,10 @@ def _add_executor(p, what: str, default: str = "local") -> None:
 def _check_executor(args) -> None:
     if args.executor != "ray":
         if args.address is not None:
-            raise CLIError("--address is for --executor ray")
+            raise CLIError(
+                f"--address is for --executor ray (the executor is {args.executor!r}); add "
+                f"--executor ray to run on the cluster at {args.address!r}"
+            )
         return
     from .executors import require_ray
 
@@ -611,7 +614,9 @@ def _run_reproduce(args) -> None:
 # ---------------------------------------------------------------------------- sweep
 def _add_sweep(sub) -> None:
     p = sub.add_parser(
-        "sweep", help="one training run per combination of seeds and settings (Ray tasks)"
+        "sweep",
+        help="one training run per combination of seeds and settings (local worker processes, "
+        "or Ray tasks with --executor ray)",
     )
     p.add_argument(
         "--seeds", default="0", metavar="SEEDS", help="seeds: 0-9, 0,2,5 or 0-3,10 (default 0)"
@@ -626,7 +631,7 @@ def _add_sweep(sub) -> None:
         "every seed); values are read as by --set, commas inside [...] stay in the value",
     )
     p.add_argument("--out", required=True, metavar="DIR", help="sweep directory (continued)")
-    _add_executor(p, "the runs", default="ray")
+    _add_executor(p, "the runs")
     _add_device(p, "the runs (under Ray: cpu or cuda, Ray assigns each run its GPU)")
     p.add_argument(
         "--gpus-per-run",

@@ -1,11 +1,12 @@
-"""``neuromotor sweep``: one training run per combination of seeds and settings, on Ray.
+"""``neuromotor sweep``: one training run per combination of seeds and settings.
 
 A sweep is a base ``TrainingConfig`` (the defaults changed by ``--set KEY=VALUE``), a list of
 seeds and a grid: axes ``KEY=V1,V2,...`` over configuration keys (the dotted keys of
 ``neuromotor.config.override``). It trains one run per element of the Cartesian product of the
-seeds and every axis, each as a Ray task (`neuromotor.executors.RayExecutor`: a local Ray
-instance sized to the machine, or an existing cluster) or, without Ray, in local worker
-processes.
+seeds and every axis, by default in local worker processes
+(`neuromotor.executors.LocalExecutor`, no Ray needed) or, with ``executor="ray"``, each as a Ray
+task (`neuromotor.executors.RayExecutor`: a local Ray instance sized to the machine, or an
+existing cluster).
 
 ``sweep(out_dir, base, seeds, grid)`` first builds and checks every run's configuration (a bad
 key or value raises ``ValueError`` naming it before anything is written or started), then
@@ -277,7 +278,7 @@ def sweep(
     seeds: Sequence[int],
     grid: Sequence[GridAxis] = (),
     *,
-    executor: str = "ray",
+    executor: str = "local",
     address: str | None = None,
     device=None,
     gpus_per_run: float | None = None,
@@ -292,8 +293,8 @@ def sweep(
         base: the ``TrainingConfig`` every run starts from.
         seeds: the seeds.
         grid: the axes (``parse_grid``).
-        executor: ``"ray"`` (one Ray task per run) or ``"local"`` (``workers`` processes
-            here, no Ray needed).
+        executor: ``"local"`` (``workers`` processes here, no Ray needed; the default) or
+            ``"ray"`` (one Ray task per run).
         address: Ray cluster address (None: a local Ray instance sized to the machine).
         device: torch device of the runs (None: CPU; ``"cuda"``: a GPU per run under Ray).
         gpus_per_run: with ``cuda`` under Ray, the share of a GPU each run asks for (default 1).
