@@ -18,7 +18,12 @@ import torch
 from neuromotor import sweep as sw
 from neuromotor.cli import main
 from neuromotor.config import override
-from neuromotor.executors import describe_error, make_executor, ray_task_resources
+from neuromotor.executors import (
+    LocalExecutor,
+    describe_error,
+    make_executor,
+    ray_task_resources,
+)
 from neuromotor.training import METRICS, TrainingConfig, load_checkpoint, train
 
 # two updates of 24 episodes (8 targets x (2 noisy + 1 noise-free)), a checkpoint after each
@@ -242,6 +247,104 @@ def test_local_sweep_skips_finished_runs_and_reports_a_failed_one(tmp_path):
     assert record["base_changes"]["episodes"] == 48 and record["seeds"] == [0, 1]
 
 
+_PLANTED = "planted failure in the middle of training"
+# smaller still, for a test of seconds: 4 targets, 20 neurons; two updates of 12 episodes
+SMALL = [
+    *(s for s in TINY if not s.startswith(("episodes=", "eval_every=", "checkpoint_every="))),
+    "task.n_targets=4",
+    "n_neurons=20",
+    "episodes=24",
+    "eval_every=12",
+    "checkpoint_every=12",
+]
+
+
+def _train_job_failing_seed_1(folder, config, device, progress, position=None):
+    """``train_job`` in a worker process, but seed 1 raises in the middle of its training: after
+    its first update and checkpoint (episode 12 of 24), before its second checkpoint."""
+    from pathlib import Path
+
+    from neuromotor.training import CHECKPOINT
+
+    torch.set_num_threads(1)
+    cfg = TrainingConfig.from_dict(config)
+
+    def fail(loop):
+        if cfg.seed == 1 and loop["episodes"] >= 24:
+            raise RuntimeError(f"{_PLANTED} at episode {loop['episodes']}")
+
+    d = Path(folder)
+    return train(cfg, d, resume=(d / CHECKPOINT).exists(), progress=progress, device=device,
+                 callback=fail)  # fmt: skip
+
+
+class _FailingLocalExecutor(LocalExecutor):
+    """Local worker processes that run `_train_job_failing_seed_1` instead of ``train_job``."""
+
+    def submit(self, folder, config):
+        f = self._pool.submit(
+            _train_job_failing_seed_1, str(folder), config.to_dict(), str(self.device), False
+        )
+        self._futures.append(f)
+        return f
+
+
+def test_a_run_raising_mid_training_is_reported_the_others_finish_and_a_rerun_resumes_it(
+    tmp_path, monkeypatch
+):
+    """Local processes, no Ray: seed 1 raises after its first checkpoint, seed 0 finishes; the
+    same call again resumes seed 1 from that checkpoint and leaves seed 0 as it was."""
+    from neuromotor import executors
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError: none is needed
+    base = override(TrainingConfig.make(), SMALL)
+    ok, bad = sw.plan(base, (0, 1))
+    made = []
+
+    def failing_executor(kind, **options):
+        made.append(kind)
+        return _FailingLocalExecutor(2, options["device"], progress=False)
+
+    logs = []
+    with monkeypatch.context() as m:
+        m.setattr(executors, "make_executor", failing_executor)
+        summary = sw.sweep(tmp_path, base, (0, 1), progress=False, log=logs.append)
+    assert made == ["local"]  # the default executor
+    error = f"RuntimeError: {_PLANTED} at episode 24"
+    assert summary["finished"] == 1 and summary["failed"] == 1
+    assert [r["status"] for r in summary["runs"]] == ["done", "failed"]
+    assert summary["runs"][1]["error"] == error and summary["runs"][0]["error"] == ""
+    assert f"{bad.name}: FAILED, {error}" in logs
+    rows = _csv(tmp_path / sw.SWEEP_CSV)
+    assert [(r["status"], r["error"]) for r in rows] == [("done", ""), ("failed", error)]
+    assert rows[1]["final_error_mm"] == "" and int(rows[0]["episodes"]) == 24
+    md = (tmp_path / sw.SWEEP_MD).read_text()
+    assert "1 finished, 1 failed" in md and error in md
+    assert json.loads((tmp_path / sw.SWEEP_JSON).read_text())["failed"] == 1
+    finished = json.loads((tmp_path / ok.name / METRICS).read_text())
+    assert finished["episodes"] == 24 and finished["updates"] == 2
+    assert not (tmp_path / bad.name / METRICS).exists()
+    stopped = load_checkpoint(tmp_path / bad.name)[1]["loop"]  # the checkpoint before the raise
+    assert stopped["episodes"] == 12 and stopped["updates"] == 1 and stopped["update_curve"]
+    stamp = (tmp_path / ok.name / METRICS).stat().st_mtime_ns
+
+    logs = []
+    again = sw.sweep(tmp_path, base, (0, 1), workers=1, progress=False, log=logs.append)
+    assert "2 runs, 1 finished before, 1 to run" in logs[0]
+    assert again["finished"] == 2 and again["failed"] == 0
+    assert (tmp_path / ok.name / METRICS).stat().st_mtime_ns == stamp  # not trained again
+    assert again["runs"][0] == summary["runs"][0]
+    resumed = json.loads((tmp_path / bad.name / METRICS).read_text())
+    assert resumed["episodes"] == 24 and resumed["updates"] == 2
+    # resumed, not restarted: its first update is the stored one, with that session's wall time
+    assert resumed["update_curve"][0] == stopped["update_curve"][0]
+    assert [e["episode"] for e in resumed["eval_curve"]] == [0, 12, 24]
+    rows = _csv(tmp_path / sw.SWEEP_CSV)
+    assert [(r["status"], r["error"]) for r in rows] == [("done", ""), ("done", "")]
+    assert float(rows[1]["final_error_mm"]) == pytest.approx(resumed["mean_error_mm"])
+    assert "2 finished, 0 failed" in (tmp_path / sw.SWEEP_MD).read_text()
+
+
 # ---------------------------------------------------------------------------- the CLI
 @pytest.mark.parametrize(
     "args, match",
@@ -272,17 +375,30 @@ def test_ray_options_are_checked_before_anything_is_written(tmp_path, monkeypatc
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
     for device, share, match in [("cuda:1", None, "without an index"), ("cuda", 0, "> 0")]:
         with pytest.raises(ValueError, match=match):
-            sw.sweep(tmp_path / "s", _base(), (0,), device=device, gpus_per_run=share)
+            sw.sweep(tmp_path / "s", _base(), (0,), executor="ray", device=device,
+                     gpus_per_run=share)  # fmt: skip
     assert not (tmp_path / "s").exists()
 
 
 def test_cli_without_ray_names_the_extra(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
-    assert main(["sweep", "--seeds", "0-1", "--out", str(tmp_path / "s")]) == 2
+    assert main(["sweep", "--seeds", "0-1", "--executor", "ray", "--out", str(tmp_path / "s")]) == 2
     assert 'pip install "neuromotor[cluster]"' in capsys.readouterr().err
     assert main(["reproduce", "--quick", "--executor", "ray", "--out", str(tmp_path / "r")]) == 2
     assert "neuromotor[cluster]" in capsys.readouterr().err
     assert not (tmp_path / "s").exists() and not (tmp_path / "r").exists()
+
+
+def test_cli_sweep_runs_on_local_processes_unless_told_ray(tmp_path, capsys):
+    from neuromotor.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["sweep", "--out", "s"]).executor == "local"  # no Ray needed by default
+    assert parse(["sweep", "--out", "s", "--executor", "ray"]).executor == "ray"
+    assert main(["sweep", "--out", str(tmp_path / "s"), "--address", "127.0.0.1:6379"]) == 2
+    err = capsys.readouterr().err
+    assert "--address is for --executor ray (the executor is 'local')" in err
+    assert "add --executor ray" in err and "'127.0.0.1:6379'" in err
 
 
 def test_cli_dry_run_lists_the_runs(tmp_path, capsys):
@@ -335,7 +451,7 @@ def ray_sweep(ray_session, tmp_path_factory):
     interrupted = load_checkpoint(out / runs[1].name)[1]["loop"]
     _corrupt(out / runs[2].name)
     logs = []
-    summary = sw.sweep(out, base, (0, 1, 2), progress=False, log=logs.append)
+    summary = sw.sweep(out, base, (0, 1, 2), executor="ray", progress=False, log=logs.append)
     return out, runs, summary, interrupted, logs
 
 
@@ -362,7 +478,7 @@ def test_ray_sweep_rerun_skips_finished_runs(ray_sweep):
     out, runs, summary, _, _ = ray_sweep
     stamp = (out / runs[0].name / METRICS).stat().st_mtime_ns
     logs = []
-    again = sw.sweep(out, _base(), (0, 1, 2), progress=False, log=logs.append)
+    again = sw.sweep(out, _base(), (0, 1, 2), executor="ray", progress=False, log=logs.append)
     assert "3 runs, 2 finished before, 1 to run" in logs[0]
     assert (out / runs[0].name / METRICS).stat().st_mtime_ns == stamp
     assert [r["status"] for r in again["runs"]] == ["done", "done", "failed"]
