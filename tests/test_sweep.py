@@ -9,8 +9,11 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import pytest
 import torch
@@ -262,8 +265,6 @@ SMALL = [
 def _train_job_failing_seed_1(folder, config, device, progress, position=None):
     """``train_job`` in a worker process, but seed 1 raises in the middle of its training: after
     its first update and checkpoint (episode 12 of 24), before its second checkpoint."""
-    from pathlib import Path
-
     from neuromotor.training import CHECKPOINT
 
     torch.set_num_threads(1)
@@ -426,13 +427,55 @@ class _Stop(Exception):
     pass
 
 
+def _ray_env(root: Path) -> dict:
+    """Environment of the Ray processes that these tests start: on the loopback only, and
+    asking no cloud metadata service.
+
+    - ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``: otherwise Ray replaces 127.0.0.1, in an address
+      and in ``--node-ip-address``, by this machine's outward address. A driver given
+      ``--address 127.0.0.1:PORT`` then dials that address, where a head bound to the loopback
+      does not listen, and retries for ever: the cluster test's hang.
+    - ``HOME`` holding a ``ray_bootstrap_config.yaml``: a head's usage-stats module, started
+      even with usage stats off, reads ``~/ray_bootstrap_config.yaml`` and, when there is none,
+      asks the cloud metadata addresses (169.254.169.254) which cloud it runs on.
+    """
+    home = root / "home"
+    home.mkdir(parents=True, exist_ok=True)
+    (home / "ray_bootstrap_config.yaml").write_text("provider:\n  type: local\n")
+    return {
+        "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+        "HOME": str(home),
+        "RAY_USAGE_STATS_ENABLED": "0",
+    }
+
+
 @pytest.fixture(scope="module")
-def ray_session():
-    ray = pytest.importorskip("ray", reason=NO_RAY)
-    # address="local": a new instance, whatever cluster /tmp/ray/ray_current_cluster names
-    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
+def ray_session(tmp_path_factory):
+    env = _ray_env(tmp_path_factory.mktemp("ray"))
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)  # inherited by the instance's processes, started by ray.init
+    try:
+        ray = pytest.importorskip("ray", reason=NO_RAY)
+        from ray._private import ray_constants
+
+        cluster_flag = ray_constants.ENABLE_RAY_CLUSTER  # read from the variable at import
+        ray_constants.ENABLE_RAY_CLUSTER = False  # here too, should Ray be imported already
+        # address="local": a new instance, whatever cluster /tmp/ray/ray_current_cluster names;
+        # a temp dir of its own, not the shared /tmp/ray (short: socket paths fit 107 bytes)
+        temp = tempfile.mkdtemp(prefix="nm-ray-")
+        ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING",
+                 _temp_dir=temp)  # fmt: skip
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    assert ray._private.worker.global_worker.node.node_ip_address == "127.0.0.1"
     yield ray
     ray.shutdown()
+    ray_constants.ENABLE_RAY_CLUSTER = cluster_flag
+    shutil.rmtree(temp, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
@@ -520,15 +563,13 @@ def test_reproduce_sends_its_training_runs_to_ray(ray_session, tmp_path):
 @pytest.mark.parametrize("executor", ["local", "ray"])
 def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path):
     """Ctrl-C (SIGINT to the command only), then the same command: the runs resume."""
-    import os
     import signal
     import time
-    from pathlib import Path
 
     if executor == "ray":
         pytest.importorskip("ray", reason=NO_RAY)
     root = Path(__file__).resolve().parents[1]
-    env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+    env = {**os.environ, **_ray_env(tmp_path), "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
     out = tmp_path / "sweep"
     settings = [s for s in TINY if not s.startswith("episodes=")] + ["episodes=480"]  # 20 updates
     sets = [a for s in settings for a in ("--set", s)]
@@ -555,37 +596,77 @@ def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path):
     assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
 
 
+def _stop(head: subprocess.Popen, grace_s: float = 90.0) -> None:
+    """Stop a ``ray start --head --block`` started here: SIGTERM to it (it drains the node and
+    stops the processes it started), then SIGKILL to its own process group after ``grace_s``.
+    Not ``ray stop``, which stops every Ray process on the machine, others' included."""
+    import signal
+
+    if head.poll() is None:
+        head.send_signal(signal.SIGTERM)
+        try:
+            head.wait(timeout=grace_s)
+            return
+        except subprocess.TimeoutExpired:
+            pass
+    try:
+        os.killpg(head.pid, signal.SIGKILL)  # start_new_session: the group holds only its own
+    except ProcessLookupError:
+        pass
+    head.wait(timeout=30)
+
+
 @pytest.mark.slow
-@pytest.mark.skipif(
-    os.environ.get("NEUROMOTOR_RAY_CLUSTER_TEST") != "1",
-    reason="known defect: on the 2-core CI VM the sweep subprocess joining this loopback cluster "
-    "(code shipped as a runtime env) did not finish within 600 s; set "
-    "NEUROMOTOR_RAY_CLUSTER_TEST=1 to run it",
-)
 def test_sweep_on_an_existing_cluster_by_address(tmp_path):
-    """``--address``: the command joins a running Ray cluster (started here, on this machine)."""
-    import os
-    from pathlib import Path
+    """``--executor ray --address``: the command joins a Ray cluster that ``ray start --head``
+    runs on this machine's loopback, with a temp dir of its own. Bounded: 60 s for the head to
+    listen, 300 s for the sweep, then the head is stopped whatever happened."""
+    import socket
+    import time
 
     pytest.importorskip("ray", reason=NO_RAY)
-    from ray.cluster_utils import Cluster
-
     root = Path(__file__).resolve().parents[1]
-    cluster = Cluster(
-        initialize_head=True, head_node_args={"num_cpus": 2, "node_ip_address": "127.0.0.1"}
-    )
-    address = cluster.address
+    env = {**os.environ, **_ray_env(tmp_path), "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+    with socket.socket() as s:  # a free port on the loopback
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"127.0.0.1:{port}"
+    # its own temp dir (not the shared /tmp/ray), short: Ray's socket paths must fit 107 bytes
+    temp = tempfile.mkdtemp(prefix="nm-ray-")
+    log = tmp_path / "head.log"
+    cmd = [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block",
+           "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
+           f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats"]  # fmt: skip
+    out = tmp_path / "sweep"
+    sets = [a for s in TINY for a in ("--set", s)]
+    # Ray's token authentication (its default): a token in the test's HOME, for head and driver
+    subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "get-auth-token", "--generate"],
+                   env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=60,
+                   check=True)  # fmt: skip
+    with log.open("wb") as f:
+        head = subprocess.Popen(
+            cmd, env=env, stdout=f, stderr=subprocess.STDOUT, start_new_session=True
+        )
     try:
-        out = tmp_path / "sweep"
-        sets = [a for s in TINY for a in ("--set", s)]
+        t0 = time.monotonic()
+        while True:
+            assert head.poll() is None, log.read_text()[-3000:]
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() - t0 < 60, "the head did not listen within 60 s"
+                time.sleep(0.5)
         proc = subprocess.run(
-            [sys.executable, "-m", "neuromotor", "sweep", "--seeds", "0-1", "--address",
-             address, "--out", str(out), "--no-progress", *sets],
-            env={**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"},
-            capture_output=True, text=True, timeout=600,
+            [sys.executable, "-m", "neuromotor", "sweep", "--seeds", "0-1", "--executor", "ray",
+             "--address", address, "--out", str(out), "--no-progress", *sets],
+            env=env, capture_output=True, text=True, timeout=300,
         )  # fmt: skip
     finally:
-        cluster.shutdown()
+        _stop(head)
+        shutil.rmtree(temp, ignore_errors=True)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert f"cluster {address}" in proc.stdout and address.startswith("127.0.0.1:")
+    assert f"cluster {address}: 2 CPUs" in proc.stdout
     assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
+    for r in sw.plan(_base(), (0, 1)):
+        assert json.loads((out / r.name / METRICS).read_text())["episodes"] == 48
