@@ -36,12 +36,14 @@ __all__ = [
     "describe_error",
     "check_reachable",
     "make_executor",
+    "ray_dialed_address",
     "require_ray",
     "train_job",
 ]
 
 EXECUTORS = ("local", "ray")
 RAY_EXTRA = 'pip install "neuromotor[cluster]"'
+LOOPBACK_ENV = "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"  # =0: Ray keeps 127.0.0.1 as it is
 
 
 def train_job(folder: str, config: dict, device: str, progress: bool, position=None) -> dict:
@@ -182,11 +184,12 @@ def ray_task_resources(device: torch.device, gpus_per_run: float | None) -> dict
     return {"num_cpus": 1, "num_gpus": float(share)}
 
 
-def check_reachable(address: str, timeout_s: float = 5.0) -> None:
+def check_reachable(address: str, timeout_s: float = 5.0, *, given: str | None = None) -> None:
     """ValueError unless something listens at a ``host:port`` (or ``ray://host:port``) address.
 
-    Ray itself retries an unreachable address for minutes; this fails at once. ``auto`` and
-    addresses without a port are left to Ray.
+    Ray itself retries an unreachable address for minutes, or for ever; this fails at once.
+    ``auto`` and addresses without a port are left to Ray. ``given``: the address as the user
+    gave it, when ``address`` is the one Ray dials for it (`ray_dialed_address`).
     """
     import socket
 
@@ -197,10 +200,36 @@ def check_reachable(address: str, timeout_s: float = 5.0) -> None:
     try:
         socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
     except OSError as exc:
+        if given is not None and given != address:
+            raise ValueError(
+                f"cannot reach a Ray cluster at {given!r}: Ray dials it as {address!r} (it "
+                f"replaces a loopback host by this machine's address) and nothing answers there "
+                f"({exc}); a head that listens on the loopback only is reached with "
+                f"{LOOPBACK_ENV}=0 set for the head and for this command"
+            ) from None
         raise ValueError(
             f"cannot reach a Ray cluster at {address!r} ({exc}); start one there with "
             "'ray start --head' or check the address"
         ) from None
+
+
+def ray_dialed_address(address: str) -> str:
+    """The address that Ray's driver dials for ``address`` (``host:port``).
+
+    Ray replaces a loopback host (``127.0.0.1``, ``localhost``, ``::1``) by this machine's
+    outward address, unless ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0`` is set: a head started on
+    the loopback only (``--node-ip-address=127.0.0.1`` under that variable) does not listen
+    there. ``ray://`` addresses, ``auto`` and what Ray cannot read are returned as given.
+    """
+    if "://" in address or address.strip() in ("auto", "local"):
+        return address
+    require_ray()
+    try:  # Ray's own function (private: where it is missing, the given address is checked)
+        from ray._private.services import canonicalize_bootstrap_address
+
+        return canonicalize_bootstrap_address(address) or address
+    except Exception:
+        return address
 
 
 class RayExecutor:
@@ -258,6 +287,9 @@ class RayExecutor:
             kwargs = {"include_dashboard": False, "logging_level": "WARNING"}
             if address is not None:
                 check_reachable(address)
+                # Ray may dial another address (a loopback host replaced), and then retries an
+                # unreachable one for ever: that one must answer too
+                check_reachable(ray_dialed_address(address), given=address)
                 kwargs["address"] = address
             else:
                 # a new local instance: Ray would otherwise join whatever cluster its

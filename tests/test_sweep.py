@@ -208,6 +208,44 @@ def test_an_address_without_a_cluster_fails_at_once():
     check_reachable("auto")  # left to Ray
 
 
+def test_a_loopback_address_that_ray_dials_elsewhere_fails_at_once(monkeypatch):
+    """Ray dials 127.0.0.1:PORT as this machine's outward address; a head bound to the loopback
+    does not listen there and Ray would retry for ever. Here the dialed address is another
+    loopback port where nothing listens, and the executor refuses at once, naming both."""
+    import socket
+
+    ray = pytest.importorskip("ray", reason=NO_RAY)
+    from neuromotor import executors
+
+    with socket.socket() as head, socket.socket() as free:
+        head.bind(("127.0.0.1", 0))
+        head.listen()
+        free.bind(("127.0.0.1", 0))
+        given = f"127.0.0.1:{head.getsockname()[1]}"
+        dialed = f"127.0.0.1:{free.getsockname()[1]}"
+        free.close()  # nothing listens at the dialed address
+        monkeypatch.setattr(executors, "ray_dialed_address", lambda a: dialed if a == given else a)
+        monkeypatch.setattr(ray, "is_initialized", lambda: False)  # as in a fresh command
+        monkeypatch.setattr(ray, "init", lambda **kw: pytest.fail("ray.init was called"))
+        with pytest.raises(ValueError) as err:
+            executors.RayExecutor("cpu", given)
+    msg = str(err.value)
+    assert f"cannot reach a Ray cluster at {given!r}: Ray dials it as {dialed!r}" in msg
+    assert "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0" in msg
+
+
+def test_ray_dialed_address_keeps_what_ray_keeps(monkeypatch):
+    pytest.importorskip("ray", reason=NO_RAY)
+    from ray._private import ray_constants
+
+    from neuromotor.executors import ray_dialed_address
+
+    for address in ("head:6379", "ray://127.0.0.1:10001", "auto"):
+        assert ray_dialed_address(address) == address
+    monkeypatch.setattr(ray_constants, "ENABLE_RAY_CLUSTER", False)  # the variable set to 0
+    assert ray_dialed_address("127.0.0.1:6379") == "127.0.0.1:6379"
+
+
 def test_ray_is_not_imported_with_the_package():
     code = (
         "import sys, neuromotor, neuromotor.cli, neuromotor.sweep, neuromotor.executors, "
