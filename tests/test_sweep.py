@@ -300,8 +300,8 @@ SMALL = [
 ]
 
 
-def _train_job_failing_seed_1(folder, config, device, progress, position=None):
-    """``train_job`` in a worker process, but seed 1 raises in the middle of its training: after
+def _train_job_failing_seed_0(folder, config, device, progress, position=None):
+    """``train_job`` in a worker process, but seed 0 raises in the middle of its training: after
     its first update and checkpoint (episode 12 of 24), before its second checkpoint."""
     from neuromotor.training import CHECKPOINT
 
@@ -309,7 +309,7 @@ def _train_job_failing_seed_1(folder, config, device, progress, position=None):
     cfg = TrainingConfig.from_dict(config)
 
     def fail(loop):
-        if cfg.seed == 1 and loop["episodes"] >= 24:
+        if cfg.seed == 0 and loop["episodes"] >= 24:
             raise RuntimeError(f"{_PLANTED} at episode {loop['episodes']}")
 
     d = Path(folder)
@@ -318,11 +318,11 @@ def _train_job_failing_seed_1(folder, config, device, progress, position=None):
 
 
 class _FailingLocalExecutor(LocalExecutor):
-    """Local worker processes that run `_train_job_failing_seed_1` instead of ``train_job``."""
+    """Local worker processes that run `_train_job_failing_seed_0` instead of ``train_job``."""
 
     def submit(self, folder, config):
         f = self._pool.submit(
-            _train_job_failing_seed_1, str(folder), config.to_dict(), str(self.device), False
+            _train_job_failing_seed_0, str(folder), config.to_dict(), str(self.device), False
         )
         self._futures.append(f)
         return f
@@ -331,18 +331,19 @@ class _FailingLocalExecutor(LocalExecutor):
 def test_a_run_raising_mid_training_is_reported_the_others_finish_and_a_rerun_resumes_it(
     tmp_path, monkeypatch
 ):
-    """Local processes, no Ray: seed 1 raises after its first checkpoint, seed 0 finishes; the
-    same call again resumes seed 1 from that checkpoint and leaves seed 0 as it was."""
+    """Local processes, no Ray: seed 0 raises after its first checkpoint; seed 1, next in the
+    same worker process, still trains to its end. The same call again resumes seed 0 from its
+    checkpoint and leaves seed 1 as it was."""
     from neuromotor import executors
 
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError: none is needed
     base = override(TrainingConfig.make(), SMALL)
-    ok, bad = sw.plan(base, (0, 1))
+    bad, ok = sw.plan(base, (0, 1))
     made = []
 
     def failing_executor(kind, **options):
         made.append(kind)
-        return _FailingLocalExecutor(2, options["device"], progress=False)
+        return _FailingLocalExecutor(1, options["device"], progress=False)  # one after the other
 
     logs = []
     with monkeypatch.context() as m:
@@ -351,12 +352,13 @@ def test_a_run_raising_mid_training_is_reported_the_others_finish_and_a_rerun_re
     assert made == ["local"]  # the default executor
     error = f"RuntimeError: {_PLANTED} at episode 24"
     assert summary["finished"] == 1 and summary["failed"] == 1
-    assert [r["status"] for r in summary["runs"]] == ["done", "failed"]
-    assert summary["runs"][1]["error"] == error and summary["runs"][0]["error"] == ""
-    assert f"{bad.name}: FAILED, {error}" in logs
+    assert [r["status"] for r in summary["runs"]] == ["failed", "done"]
+    assert summary["runs"][0]["error"] == error and summary["runs"][1]["error"] == ""
+    assert logs[-2:] == [f"{bad.name}: FAILED, {error}", logs[-1]]  # the failure, then seed 1
+    assert logs[-1].startswith(f"{ok.name}: ") and "after 24 episodes" in logs[-1]
     rows = _csv(tmp_path / sw.SWEEP_CSV)
-    assert [(r["status"], r["error"]) for r in rows] == [("done", ""), ("failed", error)]
-    assert rows[1]["final_error_mm"] == "" and int(rows[0]["episodes"]) == 24
+    assert [(r["status"], r["error"]) for r in rows] == [("failed", error), ("done", "")]
+    assert rows[0]["final_error_mm"] == "" and int(rows[1]["episodes"]) == 24
     md = (tmp_path / sw.SWEEP_MD).read_text()
     assert "1 finished, 1 failed" in md and error in md
     assert json.loads((tmp_path / sw.SWEEP_JSON).read_text())["failed"] == 1
@@ -372,7 +374,7 @@ def test_a_run_raising_mid_training_is_reported_the_others_finish_and_a_rerun_re
     assert "2 runs, 1 finished before, 1 to run" in logs[0]
     assert again["finished"] == 2 and again["failed"] == 0
     assert (tmp_path / ok.name / METRICS).stat().st_mtime_ns == stamp  # not trained again
-    assert again["runs"][0] == summary["runs"][0]
+    assert again["runs"][1] == summary["runs"][1]
     resumed = json.loads((tmp_path / bad.name / METRICS).read_text())
     assert resumed["episodes"] == 24 and resumed["updates"] == 2
     # resumed, not restarted: its first update is the stored one, with that session's wall time
@@ -380,7 +382,7 @@ def test_a_run_raising_mid_training_is_reported_the_others_finish_and_a_rerun_re
     assert [e["episode"] for e in resumed["eval_curve"]] == [0, 12, 24]
     rows = _csv(tmp_path / sw.SWEEP_CSV)
     assert [(r["status"], r["error"]) for r in rows] == [("done", ""), ("done", "")]
-    assert float(rows[1]["final_error_mm"]) == pytest.approx(resumed["mean_error_mm"])
+    assert float(rows[0]["final_error_mm"]) == pytest.approx(resumed["mean_error_mm"])
     assert "2 finished, 0 failed" in (tmp_path / sw.SWEEP_MD).read_text()
 
 
