@@ -467,7 +467,7 @@ class _Stop(Exception):
     pass
 
 
-def _ray_env(root: Path) -> dict:
+def _ray_env(root: Path, temp: str | None = None) -> dict:
     """Environment of the Ray processes that these tests start: on the loopback only, and
     asking no cloud metadata service.
 
@@ -478,6 +478,7 @@ def _ray_env(root: Path) -> dict:
     - ``HOME`` holding a ``ray_bootstrap_config.yaml``: a head's usage-stats module, started
       even with usage stats off, reads ``~/ray_bootstrap_config.yaml`` and, when there is none,
       asks the cloud metadata addresses (169.254.169.254) which cloud it runs on.
+    - ``RAY_TMPDIR``: ``temp`` (`ray_temp`), where given, in place of the shared /tmp/ray.
     """
     home = root / "home"
     home.mkdir(parents=True, exist_ok=True)
@@ -486,7 +487,17 @@ def _ray_env(root: Path) -> dict:
         "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
         "HOME": str(home),
         "RAY_USAGE_STATS_ENABLED": "0",
+        **({"RAY_TMPDIR": temp} if temp else {}),
     }
+
+
+@pytest.fixture
+def ray_temp():
+    """A temp dir for the Ray processes of one test, removed after it: not the /tmp/ray that
+    every Ray on the machine shares, and short (Ray's socket paths must fit in 107 bytes)."""
+    temp = tempfile.mkdtemp(prefix="nm-ray-")
+    yield temp
+    shutil.rmtree(temp, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
@@ -601,7 +612,7 @@ def test_reproduce_sends_its_training_runs_to_ray(ray_session, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("executor", ["local", "ray"])
-def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path):
+def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path, ray_temp):
     """Ctrl-C (SIGINT to the command only), then the same command: the runs resume."""
     import signal
     import time
@@ -609,7 +620,8 @@ def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path):
     if executor == "ray":
         pytest.importorskip("ray", reason=NO_RAY)
     root = Path(__file__).resolve().parents[1]
-    env = {**os.environ, **_ray_env(tmp_path), "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+    env = {**os.environ, **_ray_env(tmp_path, ray_temp), "PYTHONPATH": str(root),
+           "MPLBACKEND": "Agg"}  # fmt: skip
     out = tmp_path / "sweep"
     settings = [s for s in TINY if not s.startswith("episodes=")] + ["episodes=480"]  # 20 updates
     sets = [a for s in settings for a in ("--set", s)]
@@ -657,7 +669,7 @@ def _stop(head: subprocess.Popen, grace_s: float = 90.0) -> None:
 
 
 @pytest.mark.slow
-def test_sweep_on_an_existing_cluster_by_address(tmp_path):
+def test_sweep_on_an_existing_cluster_by_address(tmp_path, ray_temp):
     """``--executor ray --address``: the command joins a Ray cluster that ``ray start --head``
     runs on this machine's loopback, with a temp dir of its own. Bounded: 60 s for the head to
     listen, 300 s for the sweep, then the head is stopped whatever happened."""
@@ -666,17 +678,17 @@ def test_sweep_on_an_existing_cluster_by_address(tmp_path):
 
     pytest.importorskip("ray", reason=NO_RAY)
     root = Path(__file__).resolve().parents[1]
-    env = {**os.environ, **_ray_env(tmp_path), "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+    env = {**os.environ, **_ray_env(tmp_path, ray_temp), "PYTHONPATH": str(root),
+           "MPLBACKEND": "Agg"}  # fmt: skip
     with socket.socket() as s:  # a free port on the loopback
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
     address = f"127.0.0.1:{port}"
-    # its own temp dir (not the shared /tmp/ray), short: Ray's socket paths must fit 107 bytes
-    temp = tempfile.mkdtemp(prefix="nm-ray-")
     log = tmp_path / "head.log"
     cmd = [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block",
            "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
-           f"--temp-dir={temp}", "--include-dashboard=false", "--disable-usage-stats"]  # fmt: skip
+           f"--temp-dir={ray_temp}", "--include-dashboard=false",
+           "--disable-usage-stats"]  # fmt: skip
     out = tmp_path / "sweep"
     sets = [a for s in TINY for a in ("--set", s)]
     # Ray's token authentication (its default): a token in the test's HOME, for head and driver
@@ -704,7 +716,6 @@ def test_sweep_on_an_existing_cluster_by_address(tmp_path):
         )  # fmt: skip
     finally:
         _stop(head)
-        shutil.rmtree(temp, ignore_errors=True)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
     assert f"cluster {address}: 2 CPUs" in proc.stdout
     assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
