@@ -9,8 +9,11 @@ from __future__ import annotations
 import csv
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 import pytest
 import torch
@@ -18,7 +21,12 @@ import torch
 from neuromotor import sweep as sw
 from neuromotor.cli import main
 from neuromotor.config import override
-from neuromotor.executors import describe_error, make_executor, ray_task_resources
+from neuromotor.executors import (
+    LocalExecutor,
+    describe_error,
+    make_executor,
+    ray_task_resources,
+)
 from neuromotor.training import METRICS, TrainingConfig, load_checkpoint, train
 
 # two updates of 24 episodes (8 targets x (2 noisy + 1 noise-free)), a checkpoint after each
@@ -200,6 +208,44 @@ def test_an_address_without_a_cluster_fails_at_once():
     check_reachable("auto")  # left to Ray
 
 
+def test_a_loopback_address_that_ray_dials_elsewhere_fails_at_once(monkeypatch):
+    """Ray dials 127.0.0.1:PORT as this machine's outward address; a head bound to the loopback
+    does not listen there and Ray would retry for ever. Here the dialed address is another
+    loopback port where nothing listens, and the executor refuses at once, naming both."""
+    import socket
+
+    ray = pytest.importorskip("ray", reason=NO_RAY)
+    from neuromotor import executors
+
+    with socket.socket() as head, socket.socket() as free:
+        head.bind(("127.0.0.1", 0))
+        head.listen()
+        free.bind(("127.0.0.1", 0))
+        given = f"127.0.0.1:{head.getsockname()[1]}"
+        dialed = f"127.0.0.1:{free.getsockname()[1]}"
+        free.close()  # nothing listens at the dialed address
+        monkeypatch.setattr(executors, "ray_dialed_address", lambda a: dialed if a == given else a)
+        monkeypatch.setattr(ray, "is_initialized", lambda: False)  # as in a fresh command
+        monkeypatch.setattr(ray, "init", lambda **kw: pytest.fail("ray.init was called"))
+        with pytest.raises(ValueError) as err:
+            executors.RayExecutor("cpu", given)
+    msg = str(err.value)
+    assert f"cannot reach a Ray cluster at {given!r}: Ray dials it as {dialed!r}" in msg
+    assert "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0" in msg
+
+
+def test_ray_dialed_address_keeps_what_ray_keeps(monkeypatch):
+    pytest.importorskip("ray", reason=NO_RAY)
+    from ray._private import ray_constants
+
+    from neuromotor.executors import ray_dialed_address
+
+    for address in ("head:6379", "ray://127.0.0.1:10001", "auto"):
+        assert ray_dialed_address(address) == address
+    monkeypatch.setattr(ray_constants, "ENABLE_RAY_CLUSTER", False)  # the variable set to 0
+    assert ray_dialed_address("127.0.0.1:6379") == "127.0.0.1:6379"
+
+
 def test_ray_is_not_imported_with_the_package():
     code = (
         "import sys, neuromotor, neuromotor.cli, neuromotor.sweep, neuromotor.executors, "
@@ -242,6 +288,104 @@ def test_local_sweep_skips_finished_runs_and_reports_a_failed_one(tmp_path):
     assert record["base_changes"]["episodes"] == 48 and record["seeds"] == [0, 1]
 
 
+_PLANTED = "planted failure in the middle of training"
+# smaller still, for a test of seconds: 4 targets, 20 neurons; two updates of 12 episodes
+SMALL = [
+    *(s for s in TINY if not s.startswith(("episodes=", "eval_every=", "checkpoint_every="))),
+    "task.n_targets=4",
+    "n_neurons=20",
+    "episodes=24",
+    "eval_every=12",
+    "checkpoint_every=12",
+]
+
+
+def _train_job_failing_seed_0(folder, config, device, progress, position=None):
+    """``train_job`` in a worker process, but seed 0 raises in the middle of its training: after
+    its first update and checkpoint (episode 12 of 24), before its second checkpoint."""
+    from neuromotor.training import CHECKPOINT
+
+    torch.set_num_threads(1)
+    cfg = TrainingConfig.from_dict(config)
+
+    def fail(loop):
+        if cfg.seed == 0 and loop["episodes"] >= 24:
+            raise RuntimeError(f"{_PLANTED} at episode {loop['episodes']}")
+
+    d = Path(folder)
+    return train(cfg, d, resume=(d / CHECKPOINT).exists(), progress=progress, device=device,
+                 callback=fail)  # fmt: skip
+
+
+class _FailingLocalExecutor(LocalExecutor):
+    """Local worker processes that run `_train_job_failing_seed_0` instead of ``train_job``."""
+
+    def submit(self, folder, config):
+        f = self._pool.submit(
+            _train_job_failing_seed_0, str(folder), config.to_dict(), str(self.device), False
+        )
+        self._futures.append(f)
+        return f
+
+
+def test_a_run_raising_mid_training_is_reported_the_others_finish_and_a_rerun_resumes_it(
+    tmp_path, monkeypatch
+):
+    """Local processes, no Ray: seed 0 raises after its first checkpoint; seed 1, next in the
+    same worker process, still trains to its end. The same call again resumes seed 0 from its
+    checkpoint and leaves seed 1 as it was."""
+    from neuromotor import executors
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError: none is needed
+    base = override(TrainingConfig.make(), SMALL)
+    bad, ok = sw.plan(base, (0, 1))
+    made = []
+
+    def failing_executor(kind, **options):
+        made.append(kind)
+        return _FailingLocalExecutor(1, options["device"], progress=False)  # one after the other
+
+    logs = []
+    with monkeypatch.context() as m:
+        m.setattr(executors, "make_executor", failing_executor)
+        summary = sw.sweep(tmp_path, base, (0, 1), progress=False, log=logs.append)
+    assert made == ["local"]  # the default executor
+    error = f"RuntimeError: {_PLANTED} at episode 24"
+    assert summary["finished"] == 1 and summary["failed"] == 1
+    assert [r["status"] for r in summary["runs"]] == ["failed", "done"]
+    assert summary["runs"][0]["error"] == error and summary["runs"][1]["error"] == ""
+    assert logs[-2:] == [f"{bad.name}: FAILED, {error}", logs[-1]]  # the failure, then seed 1
+    assert logs[-1].startswith(f"{ok.name}: ") and "after 24 episodes" in logs[-1]
+    rows = _csv(tmp_path / sw.SWEEP_CSV)
+    assert [(r["status"], r["error"]) for r in rows] == [("failed", error), ("done", "")]
+    assert rows[0]["final_error_mm"] == "" and int(rows[1]["episodes"]) == 24
+    md = (tmp_path / sw.SWEEP_MD).read_text()
+    assert "1 finished, 1 failed" in md and error in md
+    assert json.loads((tmp_path / sw.SWEEP_JSON).read_text())["failed"] == 1
+    finished = json.loads((tmp_path / ok.name / METRICS).read_text())
+    assert finished["episodes"] == 24 and finished["updates"] == 2
+    assert not (tmp_path / bad.name / METRICS).exists()
+    stopped = load_checkpoint(tmp_path / bad.name)[1]["loop"]  # the checkpoint before the raise
+    assert stopped["episodes"] == 12 and stopped["updates"] == 1 and stopped["update_curve"]
+    stamp = (tmp_path / ok.name / METRICS).stat().st_mtime_ns
+
+    logs = []
+    again = sw.sweep(tmp_path, base, (0, 1), workers=1, progress=False, log=logs.append)
+    assert "2 runs, 1 finished before, 1 to run" in logs[0]
+    assert again["finished"] == 2 and again["failed"] == 0
+    assert (tmp_path / ok.name / METRICS).stat().st_mtime_ns == stamp  # not trained again
+    assert again["runs"][1] == summary["runs"][1]
+    resumed = json.loads((tmp_path / bad.name / METRICS).read_text())
+    assert resumed["episodes"] == 24 and resumed["updates"] == 2
+    # resumed, not restarted: its first update is the stored one, with that session's wall time
+    assert resumed["update_curve"][0] == stopped["update_curve"][0]
+    assert [e["episode"] for e in resumed["eval_curve"]] == [0, 12, 24]
+    rows = _csv(tmp_path / sw.SWEEP_CSV)
+    assert [(r["status"], r["error"]) for r in rows] == [("done", ""), ("done", "")]
+    assert float(rows[0]["final_error_mm"]) == pytest.approx(resumed["mean_error_mm"])
+    assert "2 finished, 0 failed" in (tmp_path / sw.SWEEP_MD).read_text()
+
+
 # ---------------------------------------------------------------------------- the CLI
 @pytest.mark.parametrize(
     "args, match",
@@ -272,17 +416,30 @@ def test_ray_options_are_checked_before_anything_is_written(tmp_path, monkeypatc
     monkeypatch.setattr(torch.cuda, "device_count", lambda: 2)
     for device, share, match in [("cuda:1", None, "without an index"), ("cuda", 0, "> 0")]:
         with pytest.raises(ValueError, match=match):
-            sw.sweep(tmp_path / "s", _base(), (0,), device=device, gpus_per_run=share)
+            sw.sweep(tmp_path / "s", _base(), (0,), executor="ray", device=device,
+                     gpus_per_run=share)  # fmt: skip
     assert not (tmp_path / "s").exists()
 
 
 def test_cli_without_ray_names_the_extra(tmp_path, capsys, monkeypatch):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
-    assert main(["sweep", "--seeds", "0-1", "--out", str(tmp_path / "s")]) == 2
+    assert main(["sweep", "--seeds", "0-1", "--executor", "ray", "--out", str(tmp_path / "s")]) == 2
     assert 'pip install "neuromotor[cluster]"' in capsys.readouterr().err
     assert main(["reproduce", "--quick", "--executor", "ray", "--out", str(tmp_path / "r")]) == 2
     assert "neuromotor[cluster]" in capsys.readouterr().err
     assert not (tmp_path / "s").exists() and not (tmp_path / "r").exists()
+
+
+def test_cli_sweep_runs_on_local_processes_unless_told_ray(tmp_path, capsys):
+    from neuromotor.cli import build_parser
+
+    parse = build_parser().parse_args
+    assert parse(["sweep", "--out", "s"]).executor == "local"  # no Ray needed by default
+    assert parse(["sweep", "--out", "s", "--executor", "ray"]).executor == "ray"
+    assert main(["sweep", "--out", str(tmp_path / "s"), "--address", "127.0.0.1:6379"]) == 2
+    err = capsys.readouterr().err
+    assert "--address is for --executor ray (the executor is 'local')" in err
+    assert "add --executor ray" in err and "'127.0.0.1:6379'" in err
 
 
 def test_cli_dry_run_lists_the_runs(tmp_path, capsys):
@@ -310,13 +467,66 @@ class _Stop(Exception):
     pass
 
 
+def _ray_env(root: Path, temp: str | None = None) -> dict:
+    """Environment of the Ray processes that these tests start: on the loopback only, and
+    asking no cloud metadata service.
+
+    - ``RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0``: otherwise Ray replaces 127.0.0.1, in an address
+      and in ``--node-ip-address``, by this machine's outward address. A driver given
+      ``--address 127.0.0.1:PORT`` then dials that address, where a head bound to the loopback
+      does not listen, and retries for ever: the cluster test's hang.
+    - ``HOME`` holding a ``ray_bootstrap_config.yaml``: a head's usage-stats module, started
+      even with usage stats off, reads ``~/ray_bootstrap_config.yaml`` and, when there is none,
+      asks the cloud metadata addresses (169.254.169.254) which cloud it runs on.
+    - ``RAY_TMPDIR``: ``temp`` (`ray_temp`), where given, in place of the shared /tmp/ray.
+    """
+    home = root / "home"
+    home.mkdir(parents=True, exist_ok=True)
+    (home / "ray_bootstrap_config.yaml").write_text("provider:\n  type: local\n")
+    return {
+        "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0",
+        "HOME": str(home),
+        "RAY_USAGE_STATS_ENABLED": "0",
+        **({"RAY_TMPDIR": temp} if temp else {}),
+    }
+
+
+@pytest.fixture
+def ray_temp():
+    """A temp dir for the Ray processes of one test, removed after it: not the /tmp/ray that
+    every Ray on the machine shares, and short (Ray's socket paths must fit in 107 bytes)."""
+    temp = tempfile.mkdtemp(prefix="nm-ray-")
+    yield temp
+    shutil.rmtree(temp, ignore_errors=True)
+
+
 @pytest.fixture(scope="module")
-def ray_session():
-    ray = pytest.importorskip("ray", reason=NO_RAY)
-    # address="local": a new instance, whatever cluster /tmp/ray/ray_current_cluster names
-    ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING")
+def ray_session(tmp_path_factory):
+    env = _ray_env(tmp_path_factory.mktemp("ray"))
+    saved = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)  # inherited by the instance's processes, started by ray.init
+    try:
+        ray = pytest.importorskip("ray", reason=NO_RAY)
+        from ray._private import ray_constants
+
+        cluster_flag = ray_constants.ENABLE_RAY_CLUSTER  # read from the variable at import
+        ray_constants.ENABLE_RAY_CLUSTER = False  # here too, should Ray be imported already
+        # address="local": a new instance, whatever cluster /tmp/ray/ray_current_cluster names;
+        # a temp dir of its own, not the shared /tmp/ray (short: socket paths fit 107 bytes)
+        temp = tempfile.mkdtemp(prefix="nm-ray-")
+        ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="WARNING",
+                 _temp_dir=temp)  # fmt: skip
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    assert ray._private.worker.global_worker.node.node_ip_address == "127.0.0.1"
     yield ray
     ray.shutdown()
+    ray_constants.ENABLE_RAY_CLUSTER = cluster_flag
+    shutil.rmtree(temp, ignore_errors=True)
 
 
 @pytest.fixture(scope="module")
@@ -335,7 +545,7 @@ def ray_sweep(ray_session, tmp_path_factory):
     interrupted = load_checkpoint(out / runs[1].name)[1]["loop"]
     _corrupt(out / runs[2].name)
     logs = []
-    summary = sw.sweep(out, base, (0, 1, 2), progress=False, log=logs.append)
+    summary = sw.sweep(out, base, (0, 1, 2), executor="ray", progress=False, log=logs.append)
     return out, runs, summary, interrupted, logs
 
 
@@ -362,7 +572,7 @@ def test_ray_sweep_rerun_skips_finished_runs(ray_sweep):
     out, runs, summary, _, _ = ray_sweep
     stamp = (out / runs[0].name / METRICS).stat().st_mtime_ns
     logs = []
-    again = sw.sweep(out, _base(), (0, 1, 2), progress=False, log=logs.append)
+    again = sw.sweep(out, _base(), (0, 1, 2), executor="ray", progress=False, log=logs.append)
     assert "3 runs, 2 finished before, 1 to run" in logs[0]
     assert (out / runs[0].name / METRICS).stat().st_mtime_ns == stamp
     assert [r["status"] for r in again["runs"]] == ["done", "done", "failed"]
@@ -402,17 +612,16 @@ def test_reproduce_sends_its_training_runs_to_ray(ray_session, tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("executor", ["local", "ray"])
-def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path):
+def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path, ray_temp):
     """Ctrl-C (SIGINT to the command only), then the same command: the runs resume."""
-    import os
     import signal
     import time
-    from pathlib import Path
 
     if executor == "ray":
         pytest.importorskip("ray", reason=NO_RAY)
     root = Path(__file__).resolve().parents[1]
-    env = {**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"}
+    env = {**os.environ, **_ray_env(tmp_path, ray_temp), "PYTHONPATH": str(root),
+           "MPLBACKEND": "Agg"}  # fmt: skip
     out = tmp_path / "sweep"
     settings = [s for s in TINY if not s.startswith("episodes=")] + ["episodes=480"]  # 20 updates
     sets = [a for s in settings for a in ("--set", s)]
@@ -439,37 +648,76 @@ def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path):
     assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
 
 
+def _stop(head: subprocess.Popen, grace_s: float = 90.0) -> None:
+    """Stop a ``ray start --head --block`` started here: SIGTERM to it (it drains the node and
+    stops the processes it started), then SIGKILL to its own process group after ``grace_s``.
+    Not ``ray stop``, which stops every Ray process on the machine, others' included."""
+    import signal
+
+    if head.poll() is None:
+        head.send_signal(signal.SIGTERM)
+        try:
+            head.wait(timeout=grace_s)
+            return
+        except subprocess.TimeoutExpired:
+            pass
+    try:
+        os.killpg(head.pid, signal.SIGKILL)  # start_new_session: the group holds only its own
+    except ProcessLookupError:
+        pass
+    head.wait(timeout=30)
+
+
 @pytest.mark.slow
-@pytest.mark.skipif(
-    os.environ.get("NEUROMOTOR_RAY_CLUSTER_TEST") != "1",
-    reason="known defect: on the 2-core CI VM the sweep subprocess joining this loopback cluster "
-    "(code shipped as a runtime env) did not finish within 600 s; set "
-    "NEUROMOTOR_RAY_CLUSTER_TEST=1 to run it",
-)
-def test_sweep_on_an_existing_cluster_by_address(tmp_path):
-    """``--address``: the command joins a running Ray cluster (started here, on this machine)."""
-    import os
-    from pathlib import Path
+def test_sweep_on_an_existing_cluster_by_address(tmp_path, ray_temp):
+    """``--executor ray --address``: the command joins a Ray cluster that ``ray start --head``
+    runs on this machine's loopback, with a temp dir of its own. Bounded: 60 s for the head to
+    listen, 300 s for the sweep, then the head is stopped whatever happened."""
+    import socket
+    import time
 
     pytest.importorskip("ray", reason=NO_RAY)
-    from ray.cluster_utils import Cluster
-
     root = Path(__file__).resolve().parents[1]
-    cluster = Cluster(
-        initialize_head=True, head_node_args={"num_cpus": 2, "node_ip_address": "127.0.0.1"}
-    )
-    address = cluster.address
+    env = {**os.environ, **_ray_env(tmp_path, ray_temp), "PYTHONPATH": str(root),
+           "MPLBACKEND": "Agg"}  # fmt: skip
+    with socket.socket() as s:  # a free port on the loopback
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    address = f"127.0.0.1:{port}"
+    log = tmp_path / "head.log"
+    cmd = [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", "--block",
+           "--node-ip-address=127.0.0.1", f"--port={port}", "--num-cpus=2",
+           f"--temp-dir={ray_temp}", "--include-dashboard=false",
+           "--disable-usage-stats"]  # fmt: skip
+    out = tmp_path / "sweep"
+    sets = [a for s in TINY for a in ("--set", s)]
+    # Ray's token authentication (its default): a token in the test's HOME, for head and driver
+    subprocess.run([sys.executable, "-m", "ray.scripts.scripts", "get-auth-token", "--generate"],
+                   env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, timeout=60,
+                   check=True)  # fmt: skip
+    with log.open("wb") as f:
+        head = subprocess.Popen(
+            cmd, env=env, stdout=f, stderr=subprocess.STDOUT, start_new_session=True
+        )
     try:
-        out = tmp_path / "sweep"
-        sets = [a for s in TINY for a in ("--set", s)]
+        t0 = time.monotonic()
+        while True:
+            assert head.poll() is None, log.read_text()[-3000:]
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert time.monotonic() - t0 < 60, "the head did not listen within 60 s"
+                time.sleep(0.5)
         proc = subprocess.run(
-            [sys.executable, "-m", "neuromotor", "sweep", "--seeds", "0-1", "--address",
-             address, "--out", str(out), "--no-progress", *sets],
-            env={**os.environ, "PYTHONPATH": str(root), "MPLBACKEND": "Agg"},
-            capture_output=True, text=True, timeout=600,
+            [sys.executable, "-m", "neuromotor", "sweep", "--seeds", "0-1", "--executor", "ray",
+             "--address", address, "--out", str(out), "--no-progress", *sets],
+            env=env, capture_output=True, text=True, timeout=300,
         )  # fmt: skip
     finally:
-        cluster.shutdown()
+        _stop(head)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert f"cluster {address}" in proc.stdout and address.startswith("127.0.0.1:")
+    assert f"cluster {address}: 2 CPUs" in proc.stdout
     assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
+    for r in sw.plan(_base(), (0, 1)):
+        assert json.loads((out / r.name / METRICS).read_text())["episodes"] == 48
