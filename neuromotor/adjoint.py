@@ -252,22 +252,82 @@ def _generic_jacobians(arm, X, U, widths, A, Bu) -> None:
     Bu.copy_(gU.transpose(0, 1))
 
 
-def _structured_jacobians(arm, X, U, widths, A, Bu) -> None:
-    """The step ``qd' = qd + h qdd(q, qd, a)``, ``q' = q + h qd'``, ``a' = a + h f(u, a)`` with
-    ``f`` element-wise per muscle: the Jacobian of ``qdd`` (2 reverse passes) and the diagonals
-    of ``df/da`` and ``df/du`` (one reverse pass with a cotangent of ones) give all of it."""
-    h = arm.dt
-    m, M = X.shape[0], U.shape[-1]
-    with torch.enable_grad():
-        Xb = X.detach().clone().requires_grad_(True)
-        Ub = U.detach().clone().requires_grad_(True)
-        d, _ = arm._derivative(_as_state(list(Xb.split(widths, -1))), Ub)
-        out = torch.cat([d.qd, d.activation], -1)  # (m, 2 + M): qdd, da/dt
-        cot = torch.zeros((3, m, 2 + M), dtype=X.dtype, device=X.device)
+def _structured_core(arm: Arm, widths: list[int]):
+    """``(X, U) -> (gX, gU)``: the three reverse passes of ``_structured_jacobians`` by
+    ``torch.func`` (vjp, vectorized over the cotangents), the form that ``torch.compile``
+    traces; gX (3, m, n), gU (3, m, M)."""
+
+    def core(X: torch.Tensor, U: torch.Tensor):
+        def f(X, U):
+            d, _ = arm._derivative(_as_state(list(X.split(widths, -1))), U)
+            return torch.cat([d.qd, d.activation], -1)  # qdd, da/dt
+
+        _, vjp = torch.func.vjp(f, X, U)
+        cot = torch.zeros((3, X.shape[0], 2 + U.shape[-1]), dtype=X.dtype, device=X.device)
         cot[0, :, 0] = 1.0
         cot[1, :, 1] = 1.0
         cot[2, :, 2:] = 1.0
-        gX, gU = torch.autograd.grad(out, (Xb, Ub), cot, is_grads_batched=True)
+        return torch.func.vmap(vjp)(cot)
+
+    return core
+
+
+_CORES: dict = {}
+
+
+def _compiled_core(arm: Arm, widths: list[int]):
+    """The compiled ``_structured_core`` of a compiled arm (``Arm.compile``), else None."""
+    if arm._compiled is None:
+        return None
+    key = id(arm)
+    if key not in _CORES:
+        from .plant.arm import _input_guards_only
+        from .plant.compile_cache import use_persistent_cache
+
+        use_persistent_cache()
+        fast = torch.compile(
+            _structured_core(arm, widths),
+            dynamic=False,
+            options={"guard_filter_fn": _input_guards_only},
+        )
+        _CORES[key] = (arm, fast)  # the arm kept alive with its entry (ids are not reused)
+    return _CORES[key][1]
+
+
+def _structured_jacobians(arm, X, U, widths, A, Bu) -> None:
+    """The step ``qd' = qd + h qdd(q, qd, a)``, ``q' = q + h qd'``, ``a' = a + h f(u, a)`` with
+    ``f`` element-wise per muscle: the Jacobian of ``qdd`` (2 reverse passes) and the diagonals
+    of ``df/da`` and ``df/du`` (one reverse pass with a cotangent of ones) give all of it. A
+    compiled arm computes the passes with the compiled ``_structured_core``."""
+    h = arm.dt
+    m, M = X.shape[0], U.shape[-1]
+    fast = _compiled_core(arm, widths)
+    gX = None
+    if fast is not None and _CORES[id(arm)][1] is not None:
+        try:
+            with torch.no_grad():
+                gX, gU = fast(X, U)
+        except Exception as exc:  # noqa: BLE001 - any compiler failure falls back
+            import warnings
+
+            first = (str(exc).strip().splitlines() or [""])[0][:200]
+            warnings.warn(
+                f"torch.compile of the plant's step Jacobians failed ({type(exc).__name__}: "
+                f"{first}); computing them eagerly",
+                stacklevel=4,
+            )
+            _CORES[id(arm)] = (arm, None)
+    if gX is None:
+        with torch.enable_grad():
+            Xb = X.detach().clone().requires_grad_(True)
+            Ub = U.detach().clone().requires_grad_(True)
+            d, _ = arm._derivative(_as_state(list(Xb.split(widths, -1))), Ub)
+            out = torch.cat([d.qd, d.activation], -1)  # (m, 2 + M): qdd, da/dt
+            cot = torch.zeros((3, m, 2 + M), dtype=X.dtype, device=X.device)
+            cot[0, :, 0] = 1.0
+            cot[1, :, 1] = 1.0
+            cot[2, :, 2:] = 1.0
+            gX, gU = torch.autograd.grad(out, (Xb, Ub), cot, is_grads_batched=True)
     n = X.shape[-1]
     J_qdd = gX[:2].transpose(0, 1)  # (m, 2, n): d qdd / d (q, qd, a)
     dfa = gX[2, :, 4:]  # (m, M): d f_j / d a_j

@@ -210,3 +210,17 @@ def test_fused_states_checks_the_excitations(arm64):
     s0 = arm64.rest_state(torch.tensor([[0.3, 1.2]], dtype=F64), 0.05)
     with pytest.raises(ValueError, match=r"u must have shape \(T, 1, 9\)"):
         adjoint.fused_states(arm64, s0, torch.zeros(5, 2, 9, dtype=F64))
+
+
+def test_the_compilable_core_equals_the_autograd_jacobian(arm64):
+    """``_structured_core`` (torch.func, what a compiled arm compiles) gives the same passes."""
+    (q, qd, a), u = _random_states(32, F64, seed=2)
+    X = torch.cat([q, qd, a], -1)
+    gX, gU = adjoint._structured_core(arm64, [2, 2, 9])(X, u)
+    A, Bu = adjoint.step_jacobians(arm64, (q, qd, a), u, structured=False)
+    h = arm64.dt
+    eye = torch.eye(13, dtype=F64)
+    assert (h * gX[:2].transpose(0, 1) + eye[2:4] - A[:, 2:4]).abs().max() < 1e-15  # 2.3e-16
+    idx = torch.arange(9)
+    assert (1 + h * gX[2, :, 4:] - A[:, 4 + idx, 4 + idx]).abs().max() < 1e-15  # 1.7e-16
+    assert (h * gU[2] - Bu[:, 4 + idx, idx]).abs().max() < 2e-16  # measured 2.8e-17
