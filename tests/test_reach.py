@@ -64,24 +64,72 @@ def test_straight_minimum_jerk_reach_scores_perfectly():
     vel = torch.stack([r[1] for r in reaches], 1)
     targets = torch.stack([r[2] for r in reaches])
     m = measure_reaches(_time(), pos, vel, targets)
-    assert float(m.linearity.max()) < 1e-12
-    assert float(m.speed_profile_r2.min()) > 0.99999
+    assert float(m.linearity.max()) < 1e-15  # measured 2.0e-16
+    # 1 - R^2 measured 1.2e-9: the linear interpolation of onset and end (3.0e-6 s off)
+    assert float((1 - m.speed_profile_r2).abs().max()) < 5e-9
     assert m.speed_peaks.tolist() == [1, 1, 1, 1]
-    assert float(m.final_error_mm.max()) < 1e-9 and float(m.final_speed_mps.max()) < 1e-12
+    assert float(m.final_error_mm.max()) < 1e-12 and float(m.final_speed_mps.max()) < 1e-15
     assert torch.allclose(m.peak_speed_mps, torch.full((4,), 1.875 * D / T, dtype=F64))
     tf = threshold_fraction(0.05)
-    assert torch.allclose(m.onset_s, torch.full((4,), T0 + tf * T, dtype=F64), atol=1e-5)
+    # measured 3.0e-6 s (onset) and 6.0e-6 s (movement time) at 1 ms sampling
+    assert torch.allclose(m.onset_s, torch.full((4,), T0 + tf * T, dtype=F64), rtol=0, atol=1e-5)
     assert torch.allclose(
-        m.movement_time_s, torch.full((4,), (1 - 2 * tf) * T, dtype=F64), atol=2e-5
+        m.movement_time_s, torch.full((4,), (1 - 2 * tf) * T, dtype=F64), rtol=0, atol=2e-5
     )
     assert bool(m.stopped.all())
 
 
-def test_r2_does_not_depend_on_sampling_or_scale():
-    for n in (101, 251, 1001):
-        pos, vel, target = _min_jerk(0.3, _time(n))
-        speed = 3.0 * vel.norm(dim=-1)[:, None]  # any amplitude: the reference covers the distance
-        assert float(speed_profile_r2(speed, _time(n))) > 0.9999
+@pytest.mark.parametrize(
+    ("n", "bound"),  # 1 - R^2 measured 9.1e-7, 6.5e-9, 1.5e-10: the onset/end interpolation
+    [(101, 3e-6), (251, 3e-8), (1001, 1e-9)],
+)
+def test_r2_does_not_depend_on_sampling_or_scale(n, bound):
+    pos, vel, target = _min_jerk(0.3, _time(n))
+    speed = 3.0 * vel.norm(dim=-1)[:, None]  # any amplitude: the reference covers the distance
+    assert 0 <= 1 - float(speed_profile_r2(speed, _time(n))) < bound
+
+
+def _bump(u: torch.Tensor) -> torch.Tensor:
+    """sin^2 bump on tau in [0.15, 0.35], 0 elsewhere."""
+    inside = (u > 0.15) & (u < 0.35)
+    return torch.where(inside, torch.sin(math.pi * (u - 0.15) / 0.2) ** 2, 0.0)
+
+
+@pytest.mark.parametrize("a", [0.2, 0.4])
+def test_r2_of_a_distorted_profile_is_the_closed_form(a):
+    """A minimum-jerk speed plus an antisymmetric pair of bumps away from the peak and the
+    threshold crossings: onset, end, peak and distance are the minimum-jerk reach's, so the
+    reference is the undistorted profile and R^2 = 1 - SS(bumps) / SS_tot, well below 1."""
+    t = _time()
+    tau = (t - T0) / T
+    ref = minimum_jerk_speed(tau) * D / T
+    speed = ref + a * (_bump(tau) - _bump(1 - tau)) * D / T
+    tf = threshold_fraction(0.05)
+    s, r, tn = speed.numpy(), ref.numpy(), t.numpy()
+    inside = (tn >= T0 + tf * T) & (tn <= T0 + (1 - tf) * T)
+    want = 1 - ((s - r)[inside] ** 2).sum() / ((s[inside] - s[inside].mean()) ** 2).sum()
+    assert want < 0.99  # 0.981 and 0.927
+    got = speed_profile_r2(speed[:, None], t)
+    # measured 1.2e-9 and 1.1e-9 (the onset and end interpolated 3.0e-6 s off)
+    assert abs(float(got) - want) < 5e-9
+    vel = torch.stack([speed, 0 * speed], -1)[:, None]
+    m = measure_reaches(t, ref.new_zeros(len(t), 1, 2), vel, START[None])
+    assert float(m.speed_profile_r2) == float(got)
+
+
+def test_a_reach_still_moving_at_its_end_reports_its_last_sample():
+    """The execution ends at tau = 3/4 of a minimum-jerk reach: the final error and speed are
+    the closed-form ones at the last sample, and the reach has not stopped."""
+    end = T0 + 0.75 * T
+    t = torch.linspace(0.0, end, 351, dtype=F64)
+    pos, vel, target = _min_jerk(0.9, t)
+    m = measure_reaches(t, pos[:, None], vel[:, None], target[None])
+    f = 10 * 0.75**3 - 15 * 0.75**4 + 6 * 0.75**5
+    assert float(m.final_error_mm) == pytest.approx(D * (1 - f) / 1e-3, rel=1e-12)
+    assert float(m.final_speed_mps) == pytest.approx(30 * 0.75**2 * 0.25**2 * D / T, rel=1e-12)
+    assert not bool(m.stopped) and float(m.end_s) == end
+    assert float(m.movement_time_s) == pytest.approx(end - (T0 + threshold_fraction(0.05) * T),
+                                                     abs=1e-5)  # fmt: skip
 
 
 def test_semicircle_scores_half():
@@ -168,7 +216,7 @@ def test_summary_counts_and_means():
     vel = torch.stack([r[1] for r in reaches], 1)
     s = measure_reaches(_time(), pos, vel, torch.stack([r[2] for r in reaches])).summary()
     assert s["single_peak_reaches"] == 2 and s["reaches"] == 2 and s["stopped_reaches"] == 2
-    assert s["mean_speed_profile_r2"] == pytest.approx(1.0, abs=1e-5)
+    assert s["mean_speed_profile_r2"] == pytest.approx(1.0, abs=5e-9)  # measured 1.2e-9
 
 
 @pytest.mark.parametrize(
