@@ -1,0 +1,172 @@
+"""Plant one-line bugs in the numeric modules, one at a time, and check that their tests fail.
+
+    python scripts/mutants.py            # every mutant
+    python scripts/mutants.py reach-t-1  # the mutants whose name contains one of the words
+    python scripts/mutants.py --list     # names only
+
+Each mutant replaces one exact piece of text of one module (it must occur there exactly once)
+and runs that module's own test file with pytest (``-x -q``, one torch thread). A mutant is
+*killed* when the tests fail, and *survives* when they pass. The module is restored after every
+mutant, whatever happens. The result is one line per mutant; the exit status is the number of
+survivors. This is not part of the default test suite (it runs each test file once per mutant);
+docs/dev/mutation.md lists the mutants and the tests that kill them.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    module: str  # path from the repository root
+    old: str
+    new: str
+    tests: str  # the module's test file
+
+
+REACH = "neuromotor/analysis/reach.py"
+OPTIM = "neuromotor/optim.py"
+LIBRARY = "neuromotor/generalization/library.py"
+PROBLEM = "neuromotor/generalization/problem.py"
+GRADIENT = "neuromotor/generalization/gradient.py"
+TFLOOR = "neuromotor/analysis/trajectory_floor.py"
+
+MUTANTS = [
+    # ---------------------------------------------------------------- analysis/reach.py
+    Mutant(
+        "reach-t-1",
+        REACH,
+        "final_error_mm=(hand_pos[-1] - targets).norm(dim=-1) / MM,\n"
+        "        final_speed_mps=speed[-1],",
+        "final_error_mm=(hand_pos[-2] - targets).norm(dim=-1) / MM,\n"
+        "        final_speed_mps=speed[-2],",
+        "tests/test_reach.py",
+    ),
+    Mutant(
+        "reach-r2-scaled",
+        REACH,
+        "return 1.0 - ss_res / ss_tot",
+        "return 1.0 - 0.01 * ss_res / ss_tot",
+        "tests/test_reach.py",
+    ),
+    Mutant(
+        "reach-r2-mean-all-samples",
+        REACH,
+        "mean = torch.where(inside, speed, 0.0).sum(0) / n",
+        "mean = speed.mean(0)",
+        "tests/test_reach.py",
+    ),
+    Mutant(
+        "reach-scale-all-samples",
+        REACH,
+        "scale = covered / torch.where(inside, unit, 0.0).sum(0).clamp_min(1e-30)",
+        "scale = covered / unit.sum(0).clamp_min(1e-30)",
+        "tests/test_reach.py",
+    ),
+    Mutant(
+        "reach-crossing-from-v1",
+        REACH,
+        "(thr - v0) / torch.where(dv == 0, 1.0, dv)",
+        "(thr - v1) / torch.where(dv == 0, 1.0, dv)",
+        "tests/test_reach.py",
+    ),
+    Mutant(
+        "reach-stopped-off-by-one",
+        REACH,
+        "stopped = i_end < T1 - 1",
+        "stopped = i_end < T1",
+        "tests/test_reach.py",
+    ),
+    # ---------------------------------------------------------------- optim.py
+    Mutant(
+        "optim-trials-damping-ignores-multiplier",
+        OPTIM,
+        "mu = torch.where(accept, mu * mult[k] / opt.decrease, mu * mult.max() * opt.increase)",
+        "mu = torch.where(accept, mu / opt.decrease, mu * mult.max() * opt.increase)",
+        "tests/test_optim.py",
+    ),
+    Mutant(
+        "optim-trials-reject-ignores-multiplier",
+        OPTIM,
+        "mu = torch.where(accept, mu * mult[k] / opt.decrease, mu * mult.max() * opt.increase)",
+        "mu = torch.where(accept, mu * mult[k] / opt.decrease, mu * opt.increase)",
+        "tests/test_optim.py",
+    ),
+    Mutant(
+        "optim-damping-at-first-iteration",
+        OPTIM,
+        "            if it > 0:\n                mu = torch.where(accept, mu / opt.decrease",
+        "            if it >= 0:\n                mu = torch.where(accept, mu / opt.decrease",
+        "tests/test_optim.py",
+    ),
+    Mutant(
+        "optim-damping-without-penalty",
+        OPTIM,
+        "            c = lam + mu * (best_J**2).sum((-1, -2)) / R\n",
+        "            c = mu * (best_J**2).sum((-1, -2)) / R\n",
+        "tests/test_optim.py",
+    ),
+    Mutant(
+        "optim-trials-box-not-applied",
+        OPTIM,
+        "    x = best_x + dx\n    if lo is not None:\n"
+        "        x = torch.minimum(torch.maximum(x, lo), hi)\n    return x",
+        "    x = best_x + dx\n    return x",
+        "tests/test_optim.py",
+    ),
+    Mutant(
+        "optim-accept-ties",
+        OPTIM,
+        "            accept = L < best_L\n            if best_x is None:",
+        "            accept = L <= best_L\n            if best_x is None:",
+        "tests/test_optim.py",
+    ),
+]
+
+
+def run(m: Mutant) -> tuple[bool, float]:
+    """Plant ``m``, run its tests, restore; (killed, seconds)."""
+    path = ROOT / m.module
+    text = path.read_text()
+    if text.count(m.old) != 1:
+        raise SystemExit(
+            f"{m.name}: the text to mutate occurs {text.count(m.old)} times in {m.module}"
+        )
+    t0 = time.perf_counter()
+    try:
+        path.write_text(text.replace(m.old, m.new))
+        env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(ROOT)}
+        cmd = [sys.executable, "-m", "pytest", m.tests, "-x", "-q", "-p", "no:cacheprovider",
+               "-o", "addopts=", "-m", "not slow"]  # fmt: skip
+        done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
+    finally:
+        path.write_text(text)
+    return done.returncode != 0, time.perf_counter() - t0
+
+
+def main(argv: list[str]) -> int:
+    if "--list" in argv:
+        print("\n".join(m.name for m in MUTANTS))
+        return 0
+    chosen = [m for m in MUTANTS if not argv or any(a in m.name for a in argv)]
+    survivors = 0
+    for m in chosen:
+        killed, s = run(m)
+        survivors += not killed
+        print(
+            f"{'killed  ' if killed else 'SURVIVED'} {m.name:32s} {m.tests} ({s:.0f} s)", flush=True
+        )
+    return survivors
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
