@@ -130,6 +130,56 @@ MUTANTS = [
         "            accept = L <= best_L\n            if best_x is None:",
         "tests/test_optim.py",
     ),
+    # ---------------------------------------------------------------- generalization/library.py
+    Mutant(
+        "library-affine-uniform-weights",
+        LIBRARY,
+        "coef, ok = _weighted_lstsq(X, w_k, weight)  # (m, 3, rho)",
+        "coef, ok = _weighted_lstsq(X, w_k, torch.ones_like(weight))  # (m, 3, rho)",
+        "tests/test_library.py",
+    ),
+    Mutant(
+        "library-weights-inverse-distance",
+        LIBRARY,
+        "weight = torch.where(valid, 1.0 / s_k.clamp_min(tiny), 0.0)",
+        "weight = torch.where(valid, 1.0 / s_k.clamp_min(tiny).sqrt(), 0.0)",
+        "tests/test_library.py",
+    ),
+    Mutant(
+        "library-idw-inverse-loss",
+        LIBRARY,
+        "idw_weights = torch.where(valid, 1.0 / s_k.clamp_min(tiny).sqrt(), 0.0)",
+        "idw_weights = torch.where(valid, 1.0 / s_k.clamp_min(tiny), 0.0)",
+        "tests/test_library.py",
+    ),
+    Mutant(
+        "library-linear-model-unweighted-centre",
+        LIBRARY,
+        "w_c = (weight[..., None] * w_k).sum(1) / weight.sum(1, keepdim=True)",
+        "w_c = w_k.mean(1)",
+        "tests/test_library.py",
+    ),
+    Mutant(
+        "library-linear-model-unweighted-fit",
+        LIBRARY,
+        "coef, ok = _weighted_lstsq(X, r_k, weight)",
+        "coef, ok = _weighted_lstsq(X, r_k, torch.ones_like(weight))",
+        "tests/test_library.py",
+    ),
+    Mutant(
+        "library-score-speed-not-squared",
+        LIBRARY,
+        "self.gamma2_s2 * (self.hand_vel_mps**2).sum(-1)[None, :]",
+        "self.gamma2_s2 * self.hand_vel_mps.norm(dim=-1)[None, :]",
+        "tests/test_library.py",
+    ),
+    Mutant(
+        "library-step-not-clipped",
+        LIBRARY,
+        "dw = dw * torch.clamp(reach / norm, max=1.0)[:, None]",
+        "dw = dw * torch.clamp(reach / norm, max=2.0)[:, None]",
+        "tests/test_library.py",
+    ),
 ]
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 import torch
 
@@ -76,7 +77,73 @@ def test_fits_recover_the_latent_point_of_an_affine_endpoint_map(method):
     targets = P0 + w_true @ A.T
     pred = lib.predict(targets, method, k=8)
     assert not pred.fallback.any()
-    torch.testing.assert_close(pred.mu0, w_true, rtol=0, atol=1e-9)
+    # measured 2.0e-15 (affine) and 2.2e-15 (linear-model)
+    torch.testing.assert_close(pred.mu0, w_true, rtol=0, atol=1e-14)
+
+
+Q = torch.tensor([[0.004, -0.002, 0.003], [0.001, 0.003, -0.002]], dtype=torch.float64)
+
+
+def _curved(w: torch.Tensor) -> torch.Tensor:
+    """A curved endpoint map: affine plus quadratic terms of several mm per latent unit^2."""
+    quad = torch.stack([w[:, 0] ** 2, w[:, 0] * w[:, 1], w[:, 1] ** 2], -1)
+    return P0 + w[:, :2] @ A.T + quad @ Q.T
+
+
+def _curved_library(latent: LatentSpace, n: int = 300, seed: int = 5):
+    """Entries on the curved map, with final speeds that vary (so eq. 32 ranks them by both)."""
+    g = torch.Generator().manual_seed(seed)
+    w = 4 * torch.rand(n, latent.rho, generator=g, dtype=torch.float64) - 2
+    v = 0.03 * torch.stack([torch.sin(w[:, 0]), torch.cos(1.3 * w[:, 1])], -1)
+    return InitialStateLibrary.empty(latent, FP, "ABCDEFGH", G1, G2).extend(w, _curved(w), v,
+                                                                             "sweep")  # fmt: skip
+
+
+def _numpy_prediction(lib: InitialStateLibrary, targets: torch.Tensor, method: str, k: int):
+    """The module docstring's predictions, one target at a time, in NumPy."""
+    W, P, V = lib.w.numpy(), lib.hand_pos_m.numpy(), lib.hand_vel_mps.numpy()
+    out = []
+    for pd in targets.numpy():
+        s = G1 * ((P - pd) ** 2).sum(1) + G2 * (V**2).sum(1)  # eq. (32) of every entry
+        nb = np.argsort(s)[:k]
+        sk = np.maximum(s[nb], 1e-18)
+        if method == "idw":  # eqs. (22-23), distance sqrt(eq. 32)
+            a = 1 / np.sqrt(sk)
+            out.append((a[:, None] * W[nb]).sum(0) / a.sum())
+            continue
+        weight = (1 / sk) / (1 / sk).max()  # inverse loss
+        sw = np.sqrt(weight)[:, None]
+        if method == "affine":  # w ~ a + B (p - p_d), weighted; the prediction is a
+            X = np.c_[np.ones(k), P[nb] - pd]
+            out.append(np.linalg.lstsq(sw * X, sw * W[nb], rcond=None)[0][0])
+            continue
+        # linear-model: r ~ c + A (w - w_c), weighted; one Gauss-Newton step, within reach
+        r = np.c_[np.sqrt(G1) * (P[nb] - pd), np.sqrt(G2) * V[nb]]
+        wc = (weight[:, None] * W[nb]).sum(0) / weight.sum()
+        X = np.c_[np.ones(k), W[nb] - wc]
+        coef = np.linalg.lstsq(sw * X, sw * r, rcond=None)[0]
+        dw = np.linalg.lstsq(coef[1:].T, -coef[0], rcond=None)[0]
+        reach = np.linalg.norm(W[nb] - wc, axis=1).max()
+        out.append(wc + dw * min(1.0, reach / np.linalg.norm(dw)))
+    return np.array(out)
+
+
+@pytest.mark.parametrize(
+    ("method", "bound"),  # measured over k = 6, 16: 6.3e-14, 5.0e-13, 7.0e-14
+    [("idw", 3e-13), ("affine", 2e-12), ("linear-model", 3e-13)],
+)
+@pytest.mark.parametrize("k", [6, 16])
+def test_predictions_on_a_curved_map_equal_numpy_weighted_least_squares(method, bound, k):
+    """On a curved map the weighting matters (the fits miss the true point by 0.08-0.45), so
+    the weights of the docstring are checked, not only the exactness of an affine fit."""
+    lib = _curved_library(_latent())
+    w_true = torch.tensor([[0.3, -0.7], [1.1, 0.4], [-1.5, -0.2]], dtype=torch.float64)
+    targets = _curved(w_true)
+    pred = lib.predict(targets, method, k=k)
+    assert not pred.fallback.any()
+    want = _numpy_prediction(lib, targets, method, k)
+    np.testing.assert_allclose(pred.mu0.numpy(), want, rtol=0, atol=bound)
+    assert np.abs(want - w_true.numpy()).max() > 0.05  # the map is curved at this scale
 
 
 def test_idw_is_eq_23_over_the_nearest_entries():
@@ -88,14 +155,16 @@ def test_idw_is_eq_23_over_the_nearest_entries():
     near = torch.argsort(d)[:4]
     assert set(pred.neighbours[0].tolist()) == set(near.tolist())
     a = (1 / d[near]) / (1 / d[near]).sum()
-    torch.testing.assert_close(pred.mu0[0], (a[:, None] * lib.w[near]).sum(0))
+    # measured 1.2e-14
+    torch.testing.assert_close(pred.mu0[0], (a[:, None] * lib.w[near]).sum(0), rtol=0, atol=1e-13)
 
 
 def test_an_entry_on_the_target_at_rest_is_its_own_prediction():
     lat = _latent()
     lib = _affine_library(lat, n=50)
     pred = lib.predict(lib.hand_pos_m[[7]], "idw", k=4)
-    torch.testing.assert_close(pred.mu0, lib.w[[7]], rtol=0, atol=1e-5)
+    # measured 1.9e-7: the entry's weight is 1 / sqrt(1e-18 m^2), the others' 1 / (a few mm)
+    torch.testing.assert_close(pred.mu0, lib.w[[7]], rtol=0, atol=1e-6)
 
 
 def test_slow_entries_are_preferred():
@@ -134,7 +203,7 @@ def test_the_linear_model_trades_position_for_speed_as_eq_32_does():
     # exact minimizer of ||A (w - w_on)||^2 + G2 c^2 w_2^2 over w
     M = A.T @ A + torch.diag(torch.tensor([0.0, G2 * c**2], dtype=torch.float64))
     exact = torch.linalg.solve(M, A.T @ A @ w_on[0])
-    torch.testing.assert_close(got[0], exact, rtol=0, atol=1e-6)
+    torch.testing.assert_close(got[0], exact, rtol=0, atol=2e-15)  # measured 3.3e-16
     assert float(got[0, 1]) < 1.0
 
 
@@ -229,7 +298,7 @@ def test_local_keeps_the_fold_of_the_best_entry():
     mixed = lib.predict(target, "affine", k=8)
     local = lib.predict(target, "affine", k=8, local=3.0)
     assert float((mixed.mu0 - w_true).norm()) > 1.0  # an average of the two folds
-    torch.testing.assert_close(local.mu0, w_true, rtol=0, atol=1e-9)
+    torch.testing.assert_close(local.mu0, w_true, rtol=0, atol=1e-14)  # measured 8.9e-16
     assert lib.spacing() > 0
     with pytest.raises(ValueError, match="local"):
         lib.predict(target, "affine", local=0.0)
