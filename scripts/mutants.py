@@ -180,6 +180,50 @@ MUTANTS = [
         "dw = dw * torch.clamp(reach / norm, max=2.0)[:, None]",
         "tests/test_library.py",
     ),
+    # ---------------------------------------------------------------- generalization/problem.py
+    Mutant(
+        "problem-backward-shift-divided-by-plus-h",
+        PROBLEM,
+        "J = (dr / torch.diagonal(H, dim1=1, dim2=2)[:, :, None]).transpose(1, 2)",
+        "J = (dr / h[None, :, None]).transpose(1, 2)",
+        "tests/test_gradient.py",
+    ),
+    Mutant(
+        "problem-backward-shift-not-taken",
+        PROBLEM,
+        "H = torch.where(over, -H, H)",
+        "H = torch.where(over, H, H)",
+        "tests/test_gradient.py",
+    ),
+    Mutant(
+        "problem-tangents-interleaved",
+        PROBLEM,
+        "tangents = torch.eye(rho, dtype=self.dtype, device=self.device).repeat_interleave(B, 0)",
+        "tangents = torch.eye(rho, dtype=self.dtype, device=self.device).repeat(B, 1)",
+        "tests/test_gradient.py",
+    ),
+    Mutant(
+        "problem-face-inclusive",
+        PROBLEM,
+        "over = (W[:, None, :] + H) > torch.as_tensor(upper, dtype=torch.float64)",
+        "over = (W[:, None, :] + H) >= torch.as_tensor(upper, dtype=torch.float64)",
+        "tests/test_gradient.py",
+    ),
+    # ---------------------------------------------------------------- generalization/gradient.py
+    Mutant(
+        "gradient-upper-face-ignored",
+        GRADIENT,
+        "upper = None if box is None else box[1]",
+        "upper = None",
+        "tests/test_gradient.py",
+    ),
+    Mutant(
+        "gradient-fd-step-unscaled",
+        GRADIENT,
+        "step = self.fd_step * stds",
+        "step = self.fd_step * stds.max()",
+        "tests/test_gradient.py",
+    ),
 ]
 
 

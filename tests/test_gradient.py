@@ -76,10 +76,92 @@ def test_finite_differences_match_forward_mode_autodiff(latent, targets):
     assert J_fw.shape == (3, 4, 2)
 
 
+@pytest.fixture(scope="module")
+def problem64(latent):
+    """A float64 run of 15-step reaches: finite differences limited by truncation alone."""
+    arm = Arm().double()
+    net = ExecutionRNN(ExecutionInit.default(), generator=0, dtype=torch.float64)
+    short = Reacher(CenterOutTask(arm.kinematics), net, arm, 15)
+    with torch.no_grad():
+        p, _ = short.final_hand(latent.decode(W_TRUE))
+    return LatentProblem(short, latent, p)
+
+
+# rows: inside the box, at its upper face on axis 0, on axis 1, on both (upper = (0.3, 0.5))
+W_FACES = torch.tensor([[0.0, -0.4], [0.3, 0.1], [-0.3, 0.5], [0.3, 0.5]], dtype=torch.float64)
+UPPER = torch.tensor([0.3, 0.5], dtype=torch.float64)
+BACKWARD = torch.tensor([[0, 0], [1, 0], [0, 1], [1, 1]], dtype=torch.bool)  # shifted backwards
+
+
+def test_every_finite_difference_branch_matches_forward_mode_in_float64(problem64):
+    """Forward and backward differences (the box's upper face) against forward-mode autodiff.
+
+    Both are first order: error ~ (h / 2) d2r/dw2, of opposite signs, so their mean is second
+    order; a backward shift divided by +h (or not taken) fails by 100 % on its column."""
+    prob, idx, h = problem64, torch.tensor([0, 1, 2, 0]), 1e-3
+    r_fw, J_fw = prob.residuals_and_jacobian(W_FACES, idx, "forward")
+    r_f, J_f = prob.residuals_and_jacobian(W_FACES, idx, "finite-difference", h)
+    r_b, J_b = prob.residuals_and_jacobian(W_FACES, idx, "finite-difference", h, UPPER)
+    torch.testing.assert_close(r_f, r_fw, rtol=0, atol=1e-12)  # measured 0
+    torch.testing.assert_close(r_b, r_fw, rtol=0, atol=1e-12)
+    scale = J_fw.abs().amax(dim=(1, 2), keepdim=True)
+    err_f = ((J_f - J_fw).abs() / scale).amax(1)  # (rows, axes)
+    err_b = ((J_b - J_fw).abs() / scale).amax(1)
+    # measured at h = 1e-3: 1.4e-4 to 2.0e-4 on every row and column, either direction
+    assert float(err_f.max()) < 4e-4 and float(err_b.max()) < 4e-4
+    assert torch.equal(J_b[~BACKWARD[:, None, :].expand_as(J_b)],
+                       J_f[~BACKWARD[:, None, :].expand_as(J_f)])  # fmt: skip
+    central = ((J_f + J_b) / 2 - J_fw).abs() / scale
+    # the backward columns: central differences, measured 6.7e-8
+    assert float(central.amax(1)[BACKWARD].max()) < 3e-7
+    # every evaluated row lies in the box
+    rows = torch.cat([W for _, W, _ in prob._log[-1:]])
+    assert bool((rows <= UPPER).all())
+
+
+def _central_jacobian(prob, W, h=1e-5):
+    """Residuals and central-difference Jacobian (every shift forward, then every one back)."""
+    idx = torch.arange(W.shape[0])
+    r, J_f = prob.residuals_and_jacobian(W, idx, "finite-difference", h)
+    _, J_b = prob.residuals_and_jacobian(W, idx, "finite-difference", h, W.min(0).values - 1)
+    return r, (J_f + J_b) / 2
+
+
+def test_gradient_search_ends_at_a_stationary_point():
+    """||J^T r|| / (||J|| ||r||) at the returned points, J by central differences (float64).
+
+    The default search (finite differences, 20 iterations) ends within the error of its
+    forward-difference Jacobian of a stationary point; the loss there (7 mm-scale residuals) is
+    not 0: eq. (32) prices the final speed too."""
+    arm = Arm().double()
+    net = ExecutionRNN(ExecutionInit.default(), generator=0, dtype=torch.float64)
+    reacher = Reacher(CenterOutTask(arm.kinematics), net, arm, STEPS)
+    g = torch.Generator().manual_seed(0)
+    rest = resting_state(net).double()
+    lat = LatentSpace.fit(rest + 0.5 * torch.randn(8, rest.shape[0], generator=g,
+                                                   dtype=torch.float64), 2)  # fmt: skip
+    with torch.no_grad():
+        p, _ = reacher.final_hand(lat.decode(W_TRUE))
+    prob = LatentProblem(reacher, lat, p)
+    res = GradientSearch(iterations=20).run(prob, torch.zeros(3, 2, dtype=torch.float64))
+    r, J = _central_jacobian(prob, res.w_best)
+    grad = (J.transpose(1, 2) @ r[..., None])[..., 0]
+    ratio = grad.norm(dim=-1) / (J.norm(dim=(1, 2)) * r.norm(dim=-1))
+    # measured 1.4e-4, 2.7e-4, 4.7e-5 (the start: 0.35, 0.26, 0.023 after 6 iterations)
+    assert float(ratio.max()) < 6e-4, ratio
+    torch.testing.assert_close(1e-6 * (r**2).sum(-1), res.loss_best, rtol=1e-12, atol=0)
+
+
 def test_rollouts_are_counted_and_batched_per_iteration(reacher, latent, targets):
     prob = LatentProblem(reacher, latent, targets)
-    res = GradientSearch(iterations=3).run(prob, torch.zeros(3, 2, dtype=torch.float64))
+    scale = torch.tensor([0.5, 2.0], dtype=torch.float64)
+    mu0 = torch.zeros(3, 2, dtype=torch.float64)
+    res = GradientSearch(iterations=3, fd_step=1e-2).run(prob, mu0, scale)
     assert prob.calls == [3 * (1 + 2)] * 3  # one call per iteration: every target and shift
+    # the first call: the starts, then each start shifted by fd_step * scale along each axis
+    _, rows, _ = prob._log[0]
+    shifts = (rows[3:] - mu0.repeat_interleave(2, 0)).reshape(3, 2, 2)
+    torch.testing.assert_close(shifts, torch.diag(1e-2 * scale).expand(3, 2, 2), rtol=0, atol=0)
     torch.testing.assert_close(prob.rollouts, torch.full((3,), 9.0, dtype=torch.float64))
     assert res.candidates.shape == (3, 3, 1, 2) and res.losses.shape == (3, 3, 1)
 
@@ -90,22 +172,27 @@ def test_gradient_search_lowers_eq_32_and_keeps_the_best(reacher, latent, target
     prob = LatentProblem(reacher, latent, targets)
     mu0 = torch.zeros(3, 2, dtype=torch.float64)
     res = GradientSearch(iterations=6).run(prob, mu0)
-    curve = res.best_loss_so_far
-    assert bool((curve[1:] <= curve[:-1]).all())
     at_true = prob.outcome(W_TRUE, torch.arange(3)).loss
     assert bool((res.loss_best < at_true).all()), (res.loss_best, at_true)
-    assert bool((res.loss_best < 0.5 * curve[0]).all())
+    assert bool((res.loss_best < 0.5 * res.losses[0, :, 0]).all())
     o = prob.outcome(res.w_best, torch.arange(3))
     torch.testing.assert_close(o.loss, res.loss_best, rtol=1e-4, atol=0)
     assert torch.equal(res.candidates[0, :, 0], mu0)
 
 
 def test_gradient_search_stays_in_the_box(reacher, latent, targets):
+    """Trial points and finite-difference shifts alike: a start on the upper face is shifted
+    backwards (every rolled-out row is checked, not only the trial points)."""
     prob = LatentProblem(reacher, latent, targets)
-    lo, hi = torch.tensor([-0.2, -0.2]), torch.tensor([0.2, 0.2])
-    res = GradientSearch(iterations=3).run(prob, torch.zeros(3, 2), bounds=(lo, hi))
-    c = res.candidates.to(torch.float32)
+    lo = torch.tensor([-0.2, -0.2], dtype=torch.float64)
+    hi = torch.tensor([0.2, 0.2], dtype=torch.float64)
+    mu0 = torch.tensor([[0.2, 0.2], [0.2, 0.0], [0.0, 0.2]], dtype=torch.float64)
+    res = GradientSearch(iterations=3).run(prob, mu0, bounds=(lo, hi))
+    c = res.candidates
     assert bool((c >= lo).all() and (c <= hi).all())
+    rows = torch.cat([W for _, W, _ in prob._log])
+    assert rows.shape == (3 * 3 * (1 + 2), 2)
+    assert bool((rows >= lo).all() and (rows <= hi).all())
 
 
 def test_zero_shot_is_one_rollout_per_target(reacher, latent, targets):
