@@ -224,6 +224,49 @@ MUTANTS = [
         "step = self.fd_step * stds.max()",
         "tests/test_gradient.py",
     ),
+    # ---------------------------------------------------------------- analysis/trajectory_floor.py
+    Mutant(
+        "tfloor-effort-gradient-sign",
+        TFLOOR,
+        "g = g + 0.5 * best_g + lam * best_x",
+        "g = g - 0.5 * best_g + lam * best_x",
+        "tests/test_trajectory_floor.py",
+    ),
+    Mutant(
+        "tfloor-effort-negated-in-backward-pass",
+        TFLOOR,
+        "picked.sum() + effort[R * K :].sum()",
+        "picked.sum() - effort[R * K :].sum()",
+        "tests/test_trajectory_floor.py",
+    ),
+    Mutant(
+        "tfloor-effort-gradient-not-halved",
+        TFLOOR,
+        "g = g + 0.5 * best_g + lam * best_x",
+        "g = g + best_g + lam * best_x",
+        "tests/test_trajectory_floor.py",
+    ),
+    Mutant(
+        "tfloor-effort-gradient-of-current-point",
+        TFLOOR,
+        "best_g = torch.where(accept[:, None], gE, best_g)",
+        "best_g = gE",
+        "tests/test_trajectory_floor.py",
+    ),
+    Mutant(
+        "tfloor-dual-form-sign",
+        TFLOOR,
+        "dx = -(g - (best_J.transpose(-1, -2) @ sol).squeeze(-1)) / c[:, None]",
+        "dx = -(g + (best_J.transpose(-1, -2) @ sol).squeeze(-1)) / c[:, None]",
+        "tests/test_trajectory_floor.py",
+    ),
+    Mutant(
+        "tfloor-damping-without-penalty",
+        TFLOOR,
+        "c = lam + mu * (best_J**2).sum((-1, -2)) / R",
+        "c = mu * (best_J**2).sum((-1, -2)) / R",
+        "tests/test_trajectory_floor.py",
+    ),
 ]
 
 

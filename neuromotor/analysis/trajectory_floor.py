@@ -89,6 +89,38 @@ def _terms(reacher: Reacher, x: torch.Tensor, targets: torch.Tensor):
     return torch.cat([*end, res], -1) / MM, effort / MM**2
 
 
+def _linearize(reacher: Reacher, x: torch.Tensor, targets: torch.Tensor, R: int):
+    """Residuals (K, R) mm, effort (K,) mm^2, Jacobian (K, R, N) and effort gradient (K, N) at x.
+
+    One rollout and backward pass of a batch of ``R + 1`` copies of every target: copy c carries
+    the gradient of residual c, the last one the gradient of the effort term.
+    """
+    K = x.shape[0]
+    xr = x.detach().repeat(R + 1, 1).requires_grad_(True)
+    rho, effort = _terms(reacher, xr, targets.repeat(R + 1, 1))
+    picked = torch.stack([rho[c * K : (c + 1) * K, c] for c in range(R)], -1)
+    (grad,) = torch.autograd.grad(picked.sum() + effort[R * K :].sum(), xr)
+    with torch.no_grad():
+        Jac = torch.stack([grad[c * K : (c + 1) * K] for c in range(R)], -2)  # (K, R, N)
+        gE = grad[R * K :]  # gradient of the effort term, mm^2 per unit
+        return rho[:K].detach(), effort[:K].detach(), Jac, gE
+
+
+def _step(best_x, best_r, best_J, best_g, mu, lam: float) -> torch.Tensor:
+    """The next trial point: ``(J^T J + c I) dx = -(J^T rho + grad(E) / 2 + lambda x)`` solved in
+    its R x R dual form, ``c = lambda + mu trace(J^T J) / R``."""
+    R = best_J.shape[1]
+    eye = torch.eye(R, dtype=best_x.dtype, device=best_x.device)
+    g = (best_J.transpose(-1, -2) @ best_r.unsqueeze(-1)).squeeze(-1)
+    g = g + 0.5 * best_g + lam * best_x
+    c = lam + mu * (best_J**2).sum((-1, -2)) / R
+    c = torch.clamp(c, min=torch.finfo(best_x.dtype).tiny)
+    JJt = best_J @ best_J.transpose(-1, -2)
+    sol = torch.linalg.solve(JJt + c[:, None, None] * eye, best_J @ g.unsqueeze(-1))
+    dx = -(g - (best_J.transpose(-1, -2) @ sol).squeeze(-1)) / c[:, None]
+    return best_x + dx
+
+
 def trajectory_floor(
     reacher: Reacher,
     targets: torch.Tensor,
@@ -137,20 +169,13 @@ def trajectory_floor(
     lam = opt.l2_penalty_mm2
     with torch.no_grad():
         R = _terms(reacher, x[:1], targets[:1])[0].shape[1]
-    eye = torch.eye(R, dtype=x.dtype, device=x.device)
     best_x = best_r = best_J = best_g = None
     best_L = torch.full((K,), math.inf, dtype=x.dtype, device=x.device)
     mu = torch.full((K,), opt.damping, dtype=x.dtype, device=x.device)
     curve = []
     for it in range(opt.iterations):
-        xr = x.detach().repeat(R + 1, 1).requires_grad_(True)
-        rho, effort = _terms(reacher, xr, targets.repeat(R + 1, 1))
-        picked = torch.stack([rho[c * K : (c + 1) * K, c] for c in range(R)], -1)
-        (grad,) = torch.autograd.grad(picked.sum() + effort[R * K :].sum(), xr)
+        r, E, Jac, gE = _linearize(reacher, x, targets, R)
         with torch.no_grad():
-            Jac = torch.stack([grad[c * K : (c + 1) * K] for c in range(R)], -2)  # (K, R, N)
-            gE = grad[R * K :]  # gradient of the effort term, mm^2 per unit
-            r, E = rho[:K], effort[:K]
             L = (r**2).sum(-1) + E + lam * (x**2).sum(-1)
             accept = L < best_L
             if best_x is None:
@@ -162,14 +187,7 @@ def trajectory_floor(
             best_L = torch.where(accept, L, best_L)
             if it > 0:
                 mu = torch.where(accept, mu / opt.decrease, mu * opt.increase)
-            g = (best_J.transpose(-1, -2) @ best_r.unsqueeze(-1)).squeeze(-1)
-            g = g + 0.5 * best_g + lam * best_x
-            c = lam + mu * (best_J**2).sum((-1, -2)) / R
-            c = torch.clamp(c, min=torch.finfo(x.dtype).tiny)
-            JJt = best_J @ best_J.transpose(-1, -2)
-            sol = torch.linalg.solve(JJt + c[:, None, None] * eye, best_J @ g.unsqueeze(-1))
-            dx = -(g - (best_J.transpose(-1, -2) @ sol).squeeze(-1)) / c[:, None]
-            x = best_x + dx
+            x = _step(best_x, best_r, best_J, best_g, mu, lam)
             err = best_r[:, :2].norm(dim=-1) / math.sqrt(reacher.task.gamma1)
             loss_m2 = (best_L - lam * (best_x**2).sum(-1)) * MM**2
             curve.append([it, float(err.mean()), float(loss_m2.mean())])
