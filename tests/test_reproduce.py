@@ -113,9 +113,15 @@ def test_tiny_run_writes_summary_and_figures(tiny_run):
     assert len(r["untrained_targets"]["angles_deg"]) == 4
     assert all(abs(a / 45 - round(a / 45)) > 1e-6 for a in r["untrained_targets"]["angles_deg"])
     assert set(r["floor"]) == {"table2-seed0", "default-seed0"}
+    per_seed = r["learning"]["mean_error_mm_per_seed"]
+    assert per_seed and all(math.isfinite(v) for v in per_seed)
+    # the verdict follows from the measured numbers (every seed at or under 1.60 mm) ...
+    fig4 = [row for row in summary["rows"] if "(Fig. 4)" in row["experiment"]]
+    assert len(fig4) == 1 and fig4[0]["meets"] is all(e <= 1.60 for e in per_seed)
+    # ... and the table says what each row's verdict is
+    mark = {True: "yes", False: "**no**", None: "-"}
     for row in summary["rows"]:
-        assert row["meets"] in (True, False, None)
-        assert all(math.isfinite(v) for v in r["learning"]["mean_error_mm_per_seed"])
+        assert f"| {row['measured']} | {row['setting']} | {mark[row['meets']]} |" in md
 
 
 def test_rerun_skips_finished_steps(tiny_run):
