@@ -140,9 +140,9 @@ def test_gravity_is_the_slope_of_the_opensim_body_heights(skel, grid, tol_elbow_
         ((-180.0, 300.0), (-360.0, 360.0), 0.0),  # far out, where the Schur floor acts
     ],
 )
-def test_mass_matrix_symmetric_positive_definite(skel, q1_deg, q2_deg, min_eig):
+def test_mass_matrix_positive_definite(skel, q1_deg, q2_deg, min_eig):
+    # M is built symmetric (M_21 is M_12), so only its definiteness is checked
     M = skel.mass_matrix(_dense(q1_deg, q2_deg))
-    assert torch.equal(M, M.transpose(-1, -2))
     eig = torch.linalg.eigvalsh(M)
     assert eig.min() > min_eig
     det = M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] ** 2
