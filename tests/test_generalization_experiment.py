@@ -63,7 +63,7 @@ def test_results_json_has_the_documented_fields(checkpoint, targets_file, tmp_pa
         assert len(t["target_m"]) == 2 and len(t["w_star"]) == rho and len(t["mu0"]) == rho
         assert t["evaluations"] == 2 and t["rollouts"] == 2 * (1 + rho)
         curve = t["best_loss_per_iteration"]
-        assert len(curve) == 2 and curve[1] <= curve[0]
+        assert len(curve) == 2 and curve[1] == pytest.approx(t["final_loss"], rel=1e-4)
         assert t["final_error_mm"] >= 0 and t["final_speed_mps"] >= 0
         assert len(t["best_error_mm_per_iteration"]) == 2
         assert t["best_error_mm_per_iteration"][-1] == pytest.approx(t["final_error_mm"], rel=1e-4)

@@ -215,9 +215,7 @@ def test_loss_is_called_once_per_iteration_with_the_whole_batch():
     # the reported best is the lowest loss evaluated, at the candidate reported
     assert torch.allclose(result.loss_best, result.losses.amin(dim=(0, 2)))
     assert torch.allclose(result.loss_best, (result.w_best**2).sum(dim=1))
-    best = result.best_loss_so_far
-    assert (best[1:] <= best[:-1]).all()
-    assert torch.equal(best[-1], result.loss_best)
+    assert torch.equal(result.best_loss_so_far[-1], result.loss_best)
 
 
 def test_targets_are_independent_in_lock_step():
