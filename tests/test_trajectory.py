@@ -186,7 +186,8 @@ def test_trajectory_loss_has_the_gradient_of_finite_differences(arm64):
     with torch.no_grad():
         up = costly.outcome(x0 + eps * d, target).loss
         down = costly.outcome(x0 - eps * d, target).loss
-    assert float((up - down) / (2 * eps)) == pytest.approx(float((g * d).sum()), rel=1e-5)
+    fd, ad = float((up - down) / (2 * eps)), float((g * d).sum())
+    assert fd == pytest.approx(ad, rel=5e-8)  # measured 9.4e-9
 
 
 def test_default_task_is_eq32_alone(arm64):
