@@ -134,6 +134,14 @@ def test_deterministic_for_a_fixed_seed(reacher, task):
     ]
     assert torch.equal(runs[0].x_e0, runs[1].x_e0)
     assert torch.equal(runs[0].final_error_mm, runs[1].final_error_mm)
+    other = optimize_initial_states(
+        reacher,
+        targets,
+        LevenbergMarquardt(iterations=2),
+        starts=2,
+        generator=torch.Generator().manual_seed(8),
+    )
+    assert not torch.equal(runs[0].x_e0, other.x_e0)  # the seed is used
 
 
 def test_exec_floor_json_reevaluates(tmp_path, arm, task):
