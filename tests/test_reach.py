@@ -46,7 +46,8 @@ def test_minimum_jerk_profile_is_the_derivative_of_its_path():
     f = minimum_jerk_fraction(tau)
     assert f[0] == 0 and f[-1] == 1 and float(minimum_jerk_fraction(torch.tensor(0.5))) == 0.5
     deriv = torch.gradient(f, spacing=(tau,))[0]
-    assert torch.allclose(deriv[1:-1], minimum_jerk_speed(tau)[1:-1], atol=2e-4)
+    # central differences: error h^2 max|v''| / 6 = 1e-6 * 60 / 6 = 1e-5 (measured 9.9e-6)
+    assert torch.allclose(deriv[1:-1], minimum_jerk_speed(tau)[1:-1], rtol=0, atol=2e-5)
     assert float(minimum_jerk_speed(torch.tensor(0.5))) == pytest.approx(1.875)
 
 
@@ -139,7 +140,8 @@ def test_semicircle_scores_half():
     centre, r = (START + target) / 2, D / 2
     pos = centre + r * torch.stack([-torch.cos(phi), torch.sin(phi)], -1)
     assert torch.allclose(pos[0], START) and torch.allclose(pos[-1], target)
-    assert float(linearity(pos[:, None], target[None])) == pytest.approx(0.5, abs=1e-6)
+    # a sample sits at the top of the arc: measured exactly 0.5
+    assert float(linearity(pos[:, None], target[None])) == pytest.approx(0.5, abs=1e-14)
 
 
 def test_linearity_is_perpendicular_deviation_over_length():
