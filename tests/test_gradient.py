@@ -175,6 +175,8 @@ def test_gradient_search_lowers_eq_32_and_keeps_the_best(reacher, latent, target
     at_true = prob.outcome(W_TRUE, torch.arange(3)).loss
     assert bool((res.loss_best < at_true).all()), (res.loss_best, at_true)
     assert bool((res.loss_best < 0.5 * res.losses[0, :, 0]).all())
+    start = prob.outcome(mu0, torch.arange(3)).loss  # the losses are eq. (32)'s, in m^2
+    torch.testing.assert_close(res.losses[0, :, 0], start, rtol=1e-5, atol=0)
     o = prob.outcome(res.w_best, torch.arange(3))
     torch.testing.assert_close(o.loss, res.loss_best, rtol=1e-4, atol=0)
     assert torch.equal(res.candidates[0, :, 0], mu0)

@@ -95,13 +95,15 @@ def _curved_library(latent: LatentSpace, n: int = 300, seed: int = 5):
     g = torch.Generator().manual_seed(seed)
     w = 4 * torch.rand(n, latent.rho, generator=g, dtype=torch.float64) - 2
     v = 0.03 * torch.stack([torch.sin(w[:, 0]), torch.cos(1.3 * w[:, 1])], -1)
-    return InitialStateLibrary.empty(latent, FP, "ABCDEFGH", G1, G2).extend(w, _curved(w), v,
-                                                                             "sweep")  # fmt: skip
+    # weights of eq. (32) other than the task's 1 and 0.005, so that a dropped weight shows
+    lib = InitialStateLibrary.empty(latent, FP, "ABCDEFGH", gamma1=2.0, gamma2_s2=0.02)
+    return lib.extend(w, _curved(w), v, "sweep")
 
 
 def _numpy_prediction(lib: InitialStateLibrary, targets: torch.Tensor, method: str, k: int):
     """The module docstring's predictions, one target at a time, in NumPy."""
     W, P, V = lib.w.numpy(), lib.hand_pos_m.numpy(), lib.hand_vel_mps.numpy()
+    G1, G2 = lib.gamma1, lib.gamma2_s2
     out = []
     for pd in targets.numpy():
         s = G1 * ((P - pd) ** 2).sum(1) + G2 * (V**2).sum(1)  # eq. (32) of every entry
@@ -129,12 +131,12 @@ def _numpy_prediction(lib: InitialStateLibrary, targets: torch.Tensor, method: s
 
 
 @pytest.mark.parametrize(
-    ("method", "bound"),  # measured over k = 6, 16: 6.3e-14, 5.0e-13, 7.0e-14
-    [("idw", 3e-13), ("affine", 2e-12), ("linear-model", 3e-13)],
+    ("method", "bound"),  # measured over k = 6, 16: 4.2e-14, 4.9e-13, 4.4e-14
+    [("idw", 2e-13), ("affine", 2e-12), ("linear-model", 2e-13)],
 )
 @pytest.mark.parametrize("k", [6, 16])
 def test_predictions_on_a_curved_map_equal_numpy_weighted_least_squares(method, bound, k):
-    """On a curved map the weighting matters (the fits miss the true point by 0.08-0.45), so
+    """On a curved map the weighting matters (the fits miss the true point by 0.08-0.56), so
     the weights of the docstring are checked, not only the exactness of an affine fit."""
     lib = _curved_library(_latent())
     w_true = torch.tensor([[0.3, -0.7], [1.1, 0.4], [-1.5, -0.2]], dtype=torch.float64)

@@ -221,6 +221,53 @@ def test_summary_counts_and_means():
     assert s["mean_speed_profile_r2"] == pytest.approx(1.0, abs=5e-9)  # measured 1.2e-9
 
 
+def test_summary_is_the_means_and_extremes_of_the_per_reach_fields():
+    """Reaches that differ in every field (truncated, distorted, two bells), so that a mean
+    read as a max, or one field read for another, shows."""
+    t = _time()
+    tau = (t - T0) / T
+    bell = lambda c, w, a: a * torch.exp(-(((t - c) / w) ** 2))  # noqa: E731
+    speeds = torch.stack(
+        [
+            minimum_jerk_speed(tau) * D / T,
+            (minimum_jerk_speed(tau) + 0.4 * (_bump(tau) - _bump(1 - tau))) * D / T,
+            bell(0.15, 0.03, 0.5) + bell(0.30, 0.03, 0.3),
+            bell(0.2, 0.05, 0.8) + 4.0 * torch.clamp(t - 0.42, min=0),  # still moving
+        ],
+        1,
+    )
+    angle = torch.tensor([0.3, 1.2, -2.0, 2.8], dtype=F64)
+    u = torch.stack([angle.cos(), angle.sin()], -1)
+    wobble = 0.01 * torch.sin(20 * t)[:, None, None] * torch.stack([-u[:, 1], u[:, 0]], -1)
+    vel = speeds[..., None] * u + wobble
+    dt = t[1] - t[0]
+    pos = START + torch.cumsum(vel * dt, 0) - vel[:1] * dt
+    targets = START + torch.tensor([0.14, 0.12, 0.10, 0.16], dtype=F64)[:, None] * u
+    m = measure_reaches(t, pos, vel, targets)
+    per, s = m.per_reach(), m.summary()
+    f = {k: np.array(v, dtype=float) for k, v in per.items()}
+    want = {
+        "mean_linearity": f["linearity"].mean(),
+        "max_linearity": f["linearity"].max(),
+        "mean_speed_profile_r2": f["speed_profile_r2"].mean(),
+        "min_speed_profile_r2": f["speed_profile_r2"].min(),
+        "single_peak_reaches": int((f["speed_peaks"] == 1).sum()),
+        "reaches": 4,
+        "mean_final_error_mm": f["final_error_mm"].mean(),
+        "mean_final_speed_mps": f["final_speed_mps"].mean(),
+        "max_final_speed_mps": f["final_speed_mps"].max(),
+        "mean_peak_speed_mps": f["peak_speed_mps"].mean(),
+        "mean_movement_time_s": f["movement_time_s"].mean(),
+        "stopped_reaches": int(f["stopped"].sum()),
+    }
+    assert set(s) == set(want)
+    for k, v in want.items():
+        assert s[k] == pytest.approx(v, rel=1e-12), k
+    # the reaches differ where it matters: every mean differs from its extreme
+    assert len(set(per["speed_peaks"])) > 1 and 0 < s["stopped_reaches"] < 4
+    assert len(set(np.round(f["final_error_mm"], 6))) == 4
+
+
 @pytest.mark.parametrize(
     "call, match",
     [
