@@ -86,6 +86,27 @@ MUTANTS = [
         "stopped = i_end < T1",
         "tests/test_reach.py",
     ),
+    Mutant(
+        "reach-summary-max-for-mean",
+        REACH,
+        '"mean_final_speed_mps": float(f["final_speed_mps"].mean()),',
+        '"mean_final_speed_mps": float(f["final_speed_mps"].max()),',
+        "tests/test_reach.py",
+    ),
+    Mutant(
+        "reach-duration-not-extended",
+        REACH,
+        "duration = (end - onset) / (1.0 - 2.0 * tau_f)",
+        "duration = end - onset",
+        "tests/test_reach.py",
+    ),
+    Mutant(
+        "reach-plateau-counted-twice",
+        REACH,
+        "is_max = (mid > v[:, :-2]) & (mid >= v[:, 2:])",
+        "is_max = (mid >= v[:, :-2]) & (mid >= v[:, 2:])",
+        "tests/test_reach.py",
+    ),
     # ---------------------------------------------------------------- optim.py
     Mutant(
         "optim-trials-damping-ignores-multiplier",
@@ -128,6 +149,27 @@ MUTANTS = [
         OPTIM,
         "            accept = L < best_L\n            if best_x is None:",
         "            accept = L <= best_L\n            if best_x is None:",
+        "tests/test_optim.py",
+    ),
+    Mutant(
+        "optim-damping-per-unknown",
+        OPTIM,
+        "            c = lam + mu * (best_J**2).sum((-1, -2)) / R\n",
+        "            c = lam + mu * (best_J**2).sum((-1, -2)) / P\n",
+        "tests/test_optim.py",
+    ),
+    Mutant(
+        "optim-dual-form-at-equal-size",
+        OPTIM,
+        "            if P > R:  # the R x R dual form",
+        "            if P >= R:  # the R x R dual form",
+        "tests/test_optim.py",
+    ),
+    Mutant(
+        "optim-plain-reject-decreases",
+        OPTIM,
+        "mu = torch.where(accept, mu / opt.decrease, mu * opt.increase)",
+        "mu = torch.where(accept, mu / opt.decrease, mu * opt.decrease)",
         "tests/test_optim.py",
     ),
     # ---------------------------------------------------------------- generalization/library.py
@@ -180,6 +222,27 @@ MUTANTS = [
         "dw = dw * torch.clamp(reach / norm, max=2.0)[:, None]",
         "tests/test_library.py",
     ),
+    Mutant(
+        "library-weights-squared",
+        LIBRARY,
+        "sw = weight.clamp_min(0).sqrt()[..., None]",
+        "sw = weight.clamp_min(0)[..., None]",
+        "tests/test_library.py",
+    ),
+    Mutant(
+        "library-score-without-gamma1",
+        LIBRARY,
+        "return self.gamma1 * d2 + self.gamma2_s2",
+        "return d2 + self.gamma2_s2",
+        "tests/test_library.py",
+    ),
+    Mutant(
+        "library-weights-not-normalized",
+        LIBRARY,
+        "weight = weight / weight.max(dim=1, keepdim=True).values  # (m, k), best = 1",
+        "weight = weight  # (m, k), best = 1",
+        "tests/test_library.py",
+    ),
     # ---------------------------------------------------------------- generalization/problem.py
     Mutant(
         "problem-backward-shift-divided-by-plus-h",
@@ -224,6 +287,13 @@ MUTANTS = [
         "step = self.fd_step * stds.max()",
         "tests/test_gradient.py",
     ),
+    Mutant(
+        "gradient-losses-in-mm2",
+        GRADIENT,
+        "losses = (res.trial_loss * _MM2).unsqueeze(-1)",
+        "losses = res.trial_loss.unsqueeze(-1)",
+        "tests/test_gradient.py",
+    ),
     # ---------------------------------------------------------------- analysis/trajectory_floor.py
     Mutant(
         "tfloor-effort-gradient-sign",
@@ -265,6 +335,20 @@ MUTANTS = [
         TFLOOR,
         "c = lam + mu * (best_J**2).sum((-1, -2)) / R",
         "c = mu * (best_J**2).sum((-1, -2)) / R",
+        "tests/test_trajectory_floor.py",
+    ),
+    Mutant(
+        "tfloor-curve-with-penalty",
+        TFLOOR,
+        "loss_m2 = (best_L - lam * (best_x**2).sum(-1)) * MM**2",
+        "loss_m2 = best_L * MM**2",
+        "tests/test_trajectory_floor.py",
+    ),
+    Mutant(
+        "tfloor-speed-weight-not-rooted",
+        TFLOOR,
+        "math.sqrt(task.gamma2_s2) * v]",
+        "task.gamma2_s2 * v]",
         "tests/test_trajectory_floor.py",
     ),
 ]

@@ -196,6 +196,22 @@ def test_peak_count_equals_scipys_find_peaks():
         assert int(ours[b]) == len(peaks)
 
 
+def test_a_flat_top_is_one_peak_as_in_scipy():
+    """Speeds clipped to plateaus of many equal samples: one peak per plateau (scipy too)."""
+    t = _time()
+    bell = lambda c, w: torch.exp(-(((t - c) / w) ** 2))  # noqa: E731
+    speed = torch.stack(
+        [bell(0.2, 0.05).clamp(max=0.7), (bell(0.15, 0.03) + bell(0.32, 0.03)).clamp(max=0.6)], 1
+    )
+    ours = count_speed_peaks(speed).tolist()
+    for b in range(2):
+        x = np.r_[0, speed[:, b].numpy(), 0]
+        top = x.max()
+        peaks, _ = find_peaks(x, height=0.1 * top, prominence=0.05 * top)
+        assert ours[b] == len(peaks)
+    assert ours == [1, 2]
+
+
 def test_batched_equals_one_by_one():
     reaches = [_min_jerk(a) for a in (0.0, 1.0, 2.0)]
     t = _time()
