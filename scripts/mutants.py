@@ -6,15 +6,19 @@
 
 Each mutant replaces one exact piece of text of one module (it must occur there exactly once)
 and runs that module's own test file with pytest (``-x -q``, one torch thread). A mutant is
-*killed* when the tests fail, and *survives* when they pass. The module is restored after every
-mutant, whatever happens. The result is one line per mutant; the exit status is the number of
-survivors. This is not part of the default test suite (it runs each test file once per mutant);
+*killed* when the tests fail, and *survives* when they pass; a survivor that gives the same
+results as the original (an equivalent mutant) says why. The module is restored after every
+mutant, whatever happens. The result is one line per mutant, with the first failing test; the
+exit status is the number of survivors that are not equivalent. This is not part of the default
+test suite (it runs a test file once per mutant, about 6 minutes in all on one core);
 docs/dev/mutation.md lists the mutants and the tests that kill them.
 """
 
 from __future__ import annotations
 
 import os
+import re
+import signal
 import subprocess
 import sys
 import time
@@ -31,6 +35,7 @@ class Mutant:
     old: str
     new: str
     tests: str  # the module's test file
+    equivalent: str = ""  # why no test can kill it (the same results), if so
 
 
 REACH = "neuromotor/analysis/reach.py"
@@ -242,6 +247,8 @@ MUTANTS = [
         "weight = weight / weight.max(dim=1, keepdim=True).values  # (m, k), best = 1",
         "weight = weight  # (m, k), best = 1",
         "tests/test_library.py",
+        equivalent="weighted least squares and its column-scaled condition number do not change "
+        "when every weight of a target is multiplied by one number",
     ),
     # ---------------------------------------------------------------- generalization/problem.py
     Mutant(
@@ -271,6 +278,8 @@ MUTANTS = [
         "over = (W[:, None, :] + H) > torch.as_tensor(upper, dtype=torch.float64)",
         "over = (W[:, None, :] + H) >= torch.as_tensor(upper, dtype=torch.float64)",
         "tests/test_gradient.py",
+        equivalent="a shift that lands exactly on the face is in the box either way; it only "
+        "changes which of two valid one-sided differences is taken, in a measure-zero case",
     ),
     # ---------------------------------------------------------------- generalization/gradient.py
     Mutant(
@@ -354,14 +363,12 @@ MUTANTS = [
 ]
 
 
-def run(m: Mutant) -> tuple[bool, float]:
-    """Plant ``m``, run its tests, restore; (killed, seconds)."""
+def run(m: Mutant) -> tuple[bool, str, float]:
+    """Plant ``m``, run its tests, restore; (killed, the first failing test, seconds)."""
     path = ROOT / m.module
     text = path.read_text()
     if text.count(m.old) != 1:
-        raise SystemExit(
-            f"{m.name}: the text to mutate occurs {text.count(m.old)} times in {m.module}"
-        )
+        raise SystemExit(f"{m.name}: the text to mutate occurs {text.count(m.old)} times")
     t0 = time.perf_counter()
     try:
         path.write_text(text.replace(m.old, m.new))
@@ -371,21 +378,26 @@ def run(m: Mutant) -> tuple[bool, float]:
         done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
     finally:
         path.write_text(text)
-    return done.returncode != 0, time.perf_counter() - t0
+    failed = re.search(r"^(?:FAILED|ERROR) (\S+)", done.stdout, re.MULTILINE)
+    return done.returncode != 0, failed.group(1) if failed else "", time.perf_counter() - t0
 
 
 def main(argv: list[str]) -> int:
     if "--list" in argv:
         print("\n".join(m.name for m in MUTANTS))
         return 0
+    # a terminated run still restores the module it mutated (the finally clause of run)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
     chosen = [m for m in MUTANTS if not argv or any(a in m.name for a in argv)]
     survivors = 0
     for m in chosen:
-        killed, s = run(m)
-        survivors += not killed
-        print(
-            f"{'killed  ' if killed else 'SURVIVED'} {m.name:32s} {m.tests} ({s:.0f} s)", flush=True
-        )
+        killed, by, s = run(m)
+        survivors += not killed and not m.equivalent
+        if killed:
+            verdict = f"killed by {by}"
+        else:
+            verdict = f"equivalent: {m.equivalent}" if m.equivalent else f"SURVIVED {m.tests}"
+        print(f"{m.name:42s} {verdict} ({s:.0f} s)", flush=True)
     return survivors
 
 
