@@ -55,8 +55,9 @@ def test_residuals_square_to_the_tasks_loss(reacher, latent, targets):
     W = torch.zeros(3, 2, dtype=torch.float64)
     r = prob.residuals(W, torch.arange(3))
     o = prob.outcome(W, torch.arange(3))
-    torch.testing.assert_close(1e-6 * (r**2).sum(-1), o.loss, rtol=1e-5, atol=0)
-    torch.testing.assert_close(r[:, :2].norm(dim=-1), o.error_mm, rtol=1e-5, atol=1e-6)
+    # float32 rollouts: measured 1.9e-7 (loss) and 4.7e-8 (error), relative
+    torch.testing.assert_close(1e-6 * (r**2).sum(-1), o.loss, rtol=1e-6, atol=0)
+    torch.testing.assert_close(r[:, :2].norm(dim=-1), o.error_mm, rtol=3e-7, atol=0)
 
 
 def test_finite_differences_match_forward_mode_autodiff(latent, targets):
@@ -176,9 +177,10 @@ def test_gradient_search_lowers_eq_32_and_keeps_the_best(reacher, latent, target
     assert bool((res.loss_best < at_true).all()), (res.loss_best, at_true)
     assert bool((res.loss_best < 0.5 * res.losses[0, :, 0]).all())
     start = prob.outcome(mu0, torch.arange(3)).loss  # the losses are eq. (32)'s, in m^2
-    torch.testing.assert_close(res.losses[0, :, 0], start, rtol=1e-5, atol=0)
+    torch.testing.assert_close(res.losses[0, :, 0], start, rtol=2e-5, atol=0)  # measured 4.1e-6
     o = prob.outcome(res.w_best, torch.arange(3))
-    torch.testing.assert_close(o.loss, res.loss_best, rtol=1e-4, atol=0)
+    # float32, another batch size: measured 4.1e-6
+    torch.testing.assert_close(o.loss, res.loss_best, rtol=2e-5, atol=0)
     assert torch.equal(res.candidates[0, :, 0], mu0)
 
 
@@ -204,7 +206,8 @@ def test_zero_shot_is_one_rollout_per_target(reacher, latent, targets):
     assert prob.calls == [3] and torch.equal(res.w_best, mu0)
     o = prob.outcome(mu0, torch.arange(3))
     assert torch.equal(res.loss_best, o.loss)
-    assert float(o.error_mm[0]) < 1e-3 and float(o.error_mm[2]) < 1e-3  # the targets' own points
+    # the targets' own points, the same float32 rollout: measured 0
+    assert float(o.error_mm[0]) < 1e-4 and float(o.error_mm[2]) < 1e-4
 
 
 def test_cmaes_runs_on_the_same_problem(reacher, latent, targets):
@@ -269,6 +272,7 @@ def test_searches_run_together_give_what_they_give_alone(reacher, latent, target
     together = run_together(jobs, batch_rows=7)
     for a, t, job in zip(alone, together, jobs, strict=True):
         assert torch.equal(a.candidates[0], t.candidates[0])
-        torch.testing.assert_close(a.losses[0], t.losses[0], rtol=1e-5, atol=0)
-        torch.testing.assert_close(a.loss_best, t.loss_best, rtol=1e-4, atol=0)
+        # float32 rollouts in other batches: measured 7.5e-7 and 5.1e-7
+        torch.testing.assert_close(a.losses[0], t.losses[0], rtol=4e-6, atol=0)
+        torch.testing.assert_close(a.loss_best, t.loss_best, rtol=4e-6, atol=0)
         assert job.problem.calls == [job.search.popsize * 3] * job.search.iterations
