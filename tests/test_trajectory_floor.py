@@ -59,8 +59,9 @@ def test_with_costs_the_loss_falls_and_is_the_tasks(arm64):
     x0 = torch.tensor(res["x0"], dtype=F64)
     with torch.no_grad():
         o = r.outcome(x0, targets)
-    assert torch.allclose(o.loss, torch.tensor(res["loss"], dtype=F64), rtol=1e-10)
-    assert res["curve"][-1][2] == pytest.approx(float(o.loss.mean()), rel=1e-8)
+    # measured 0 and 2.2e-16: the curve's last loss is the reported reaches' (no penalty)
+    assert torch.allclose(o.loss, torch.tensor(res["loss"], dtype=F64), rtol=1e-14, atol=0)
+    assert res["curve"][-1][2] == pytest.approx(float(o.loss.mean()), rel=1e-13)
     assert set(res["measures"]) >= {"linearity", "speed_profile_r2", "speed_peaks"}
 
 
