@@ -66,4 +66,6 @@ nav:
       - Plant tour: notebooks/01_plant_tour.ipynb
       - Gradients vs perturbation: notebooks/02_gradients_vs_perturbation.ipynb
       - Rapid generalization: notebooks/03_rapid_generalization.ipynb
+  - For developers:
+      - Planted bugs and the tests that catch them: dev/mutation.md
   - API reference: api.md

@@ -236,7 +236,7 @@ def _leaf_keys(cls: type, prefix: str = "") -> set[tuple[str, str]]:
 
 def _candidates(value, key: str):
     """Values to try for a field whose current value is ``value`` (the first valid one wins)."""
-    from neuromotor.learning.bptt import SCHEDULES
+    from neuromotor.learning.bptt import GRADIENTS, SCHEDULES
     from neuromotor.plant.kinematics import HandKinematics
     from neuromotor.training import NETWORKS
 
@@ -244,6 +244,8 @@ def _candidates(value, key: str):
         return [n for n in NETWORKS if n != value]
     if key.endswith("schedule"):
         return [s for s in SCHEDULES if s != value]
+    if key.endswith("gradient"):
+        return [g for g in GRADIENTS if g != value]
     if key.endswith("targets_m"):
         return [CenterOutTask().bind(HandKinematics()).targets()[:3].tolist()]
     if isinstance(value, bool):
