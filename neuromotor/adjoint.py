@@ -303,7 +303,7 @@ def _structured_jacobians(arm, X, U, widths, A, Bu) -> None:
     m, M = X.shape[0], U.shape[-1]
     fast = _compiled_core(arm, widths)
     gX = None
-    if fast is not None and _CORES[id(arm)][1] is not None:
+    if fast is not None:
         try:
             with torch.no_grad():
                 gX, gU = fast(X, U)
