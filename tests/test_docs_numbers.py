@@ -434,17 +434,12 @@ def test_no_internal_language_on_these_pages():
         assert not hits, f"{rel}: {hits}"
 
 
-# words about how the project was made, not about the library (docs/performance.md is kept by
-# another page's owner and not checked here)
+# words about how the project was made, not about the library
 _INTERNAL = r"goals of section|\bthe lead\b|plant issue|development runs?\b|developed on"
 
 
 def test_no_placeholders_or_internal_wording_on_the_site():
-    pages = ["README.md"] + sorted(
-        str(p.relative_to(ROOT))
-        for p in (ROOT / "docs").rglob("*.md")
-        if p.name != "performance.md"
-    )
+    pages = ["README.md"] + sorted(str(p.relative_to(ROOT)) for p in (ROOT / "docs").rglob("*.md"))
     for rel in pages:
         text = (ROOT / rel).read_text()
         assert not re.findall(r"^(RESULTS|PRESET|FLOOR)$", text, re.M), rel
