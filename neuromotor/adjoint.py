@@ -167,10 +167,6 @@ def fused_execute(exec_net, x0: torch.Tensor, steps: int) -> torch.Tensor:
 
 
 # ---------------------------------------------------------------------- plant
-def _widths(state: ArmState) -> list[int]:
-    return [x.shape[-1] for x in _tensors(state)]
-
-
 def _tensors(state: ArmState) -> list[torch.Tensor]:
     out = [state.q, state.qd, state.activation]
     return out + ([] if state.fiber_length is None else [state.fiber_length])
