@@ -623,14 +623,21 @@ def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path, ray
     env = {**os.environ, **_ray_env(tmp_path, ray_temp), "PYTHONPATH": str(root),
            "MPLBACKEND": "Agg"}  # fmt: skip
     out = tmp_path / "sweep"
-    # 50 updates: the interrupt, sent once both runs have checkpointed their first update, lands
-    # mid-run even on a quiet machine (at 480 episodes both runs could finish before it)
-    settings = [s for s in TINY if not s.startswith("episodes=")] + ["episodes=1200"]
+    settings = [s for s in TINY if not s.startswith("episodes=")] + ["episodes=480"]  # 20 updates
     sets = [a for s in settings for a in ("--set", s)]
     cmd = [sys.executable, "-m", "neuromotor", "sweep", "--seeds", "0-1", "--executor", executor,
            "--out", str(out), "--no-progress", *sets]  # fmt: skip
     runs = [out / r.name for r in sw.plan(override(TrainingConfig.make(), settings), (0, 1))]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    # a shell that starts the tests in the background without job control leaves SIGINT
+    # ignored, and a Python started so never raises KeyboardInterrupt: give the command the
+    # default disposition, as a terminal's Ctrl-C finds it
+    proc = subprocess.Popen(
+        cmd,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     t0 = time.monotonic()
     while not all((d / "checkpoint.pt").exists() for d in runs):
         assert proc.poll() is None, proc.stdout.read().decode()[-2000:]
@@ -641,12 +648,12 @@ def test_an_interrupted_sweep_continues_where_it_stopped(executor, tmp_path, ray
     rows = _csv(out / sw.SWEEP_CSV)
     assert {r["status"] for r in rows} <= {"unfinished", "done"} and rows[0]["status"] != "done"
     stopped = {d: load_checkpoint(d)[1]["loop"] for d in runs if not (d / METRICS).exists()}
-    assert stopped and all(0 < loop["episodes"] < 1200 for loop in stopped.values())
+    assert stopped and all(0 < loop["episodes"] < 480 for loop in stopped.values())
     again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stdout[-2000:] + again.stderr[-2000:]
     for d, loop in stopped.items():
         m = json.loads((d / METRICS).read_text())
-        assert m["episodes"] == 1200 and m["eval_curve"][0] == loop["eval_curve"][0]
+        assert m["episodes"] == 480 and m["eval_curve"][0] == loop["eval_curve"][0]
     assert [r["status"] for r in _csv(out / sw.SWEEP_CSV)] == ["done", "done"]
 
 
