@@ -255,6 +255,17 @@ def test_bad_problem_inputs_raise(reacher, latent, targets):
 
 
 def test_searches_run_together_give_what_they_give_alone(reacher, latent, targets):
+    # one thread: how float32 rollouts round in batches of other sizes depends on how MKL splits
+    # them over threads (at two threads the losses below differ by 1.2e-5)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _searches_together(reacher, latent, targets)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _searches_together(reacher, latent, targets):
     from neuromotor.generalization.lockstep import Job, run_together
 
     g = torch.Generator().manual_seed(4)
