@@ -36,7 +36,6 @@ import time
 
 import torch
 
-from neuromotor.adjoint import fused_prepare
 from neuromotor.learning import BPTT, NodePerturbation, NodePerturbationConfig
 from neuromotor.training import TrainingConfig, build
 
@@ -67,17 +66,10 @@ def _learner(name: str, draws: int, compliant: bool, compile_plant: bool, batch:
 def _bptt_breakdown(learner: BPTT, updates: int) -> dict:
     """Seconds per update of the forward pass, the backward pass and Adam's step, timed apart
     (the learner's own ``step`` does the same work, plus its bookkeeping)."""
-    c = learner.config
-    fused = c.gradient == "fused"
     parts = {"forward_s": 0.0, "backward_s": 0.0, "optimizer_s": 0.0}
     for _ in range(updates):
         t0 = time.perf_counter()
-        targets = learner.targets.repeat(c.repeats, 1)
-        if c.random_targets:
-            targets = torch.cat([targets, learner._random_targets()])
-        u = learner.reacher.task.input(targets)
-        x_e0 = fused_prepare(learner.net, u) if fused else learner.net.final_state(u)
-        loss = learner.reacher.outcome(x_e0, targets, fused=fused).loss.mean()
+        loss = learner.rollout()[1].loss.mean()
         t1 = time.perf_counter()
         learner.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -91,13 +83,8 @@ def _bptt_breakdown(learner: BPTT, updates: int) -> dict:
 
 
 def _gradient(learner: BPTT) -> torch.Tensor:
-    """The flattened gradient of the learner's mean loss at its current weights."""
-    c = learner.config
-    fused = c.gradient == "fused"
-    targets = learner.targets
-    u = learner.reacher.task.input(targets)
-    x_e0 = fused_prepare(learner.net, u) if fused else learner.net.final_state(u)
-    loss = learner.reacher.outcome(x_e0, targets, fused=fused).loss.mean()
+    """The flattened gradient of the mean loss over the training targets at the current weights."""
+    loss = learner.rollout(random_targets=False)[1].loss.mean()
     return torch.cat([g.flatten() for g in torch.autograd.grad(loss, learner.params)])
 
 

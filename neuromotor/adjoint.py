@@ -254,18 +254,25 @@ def _structured_core(arm: Arm, widths: list[int]):
     traces; gX (3, m, n), gU (3, m, M)."""
 
     def core(X: torch.Tensor, U: torch.Tensor):
-        def f(X, U):
-            d, _ = arm._derivative(_as_state(list(X.split(widths, -1))), U)
-            return torch.cat([d.qd, d.activation], -1)  # qdd, da/dt
-
-        _, vjp = torch.func.vjp(f, X, U)
-        cot = torch.zeros((3, X.shape[0], 2 + U.shape[-1]), dtype=X.dtype, device=X.device)
-        cot[0, :, 0] = 1.0
-        cot[1, :, 1] = 1.0
-        cot[2, :, 2:] = 1.0
-        return torch.func.vmap(vjp)(cot)
+        _, vjp = torch.func.vjp(lambda X, U: _rates(arm, widths, X, U), X, U)
+        return torch.func.vmap(vjp)(_cotangents(X, U))
 
     return core
+
+
+def _rates(arm: Arm, widths: list[int], X: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
+    """(m, 2 + M): ``qdd`` and ``da/dt`` of the step's derivative at states X, excitations U."""
+    d, _ = arm._derivative(_as_state(list(X.split(widths, -1))), U)
+    return torch.cat([d.qd, d.activation], -1)
+
+
+def _cotangents(X: torch.Tensor, U: torch.Tensor) -> torch.Tensor:
+    """(3, m, 2 + M): one-hot on each ``qdd`` component, then ones on every ``da/dt``."""
+    cot = torch.zeros((3, X.shape[0], 2 + U.shape[-1]), dtype=X.dtype, device=X.device)
+    cot[0, :, 0] = 1.0
+    cot[1, :, 1] = 1.0
+    cot[2, :, 2:] = 1.0
+    return cot
 
 
 _CORES: dict = {}
@@ -296,7 +303,7 @@ def _structured_jacobians(arm, X, U, widths, A, Bu) -> None:
     of ``df/da`` and ``df/du`` (one reverse pass with a cotangent of ones) give all of it. A
     compiled arm computes the passes with the compiled ``_structured_core``."""
     h = arm.dt
-    m, M = X.shape[0], U.shape[-1]
+    M = U.shape[-1]
     fast = _compiled_core(arm, widths)
     gX = None
     if fast is not None:
@@ -304,26 +311,14 @@ def _structured_jacobians(arm, X, U, widths, A, Bu) -> None:
             with torch.no_grad():
                 gX, gU = fast(X, U)
         except Exception as exc:  # noqa: BLE001 - any compiler failure falls back
-            import warnings
-
-            first = (str(exc).strip().splitlines() or [""])[0][:200]
-            warnings.warn(
-                f"torch.compile of the plant's step Jacobians failed ({type(exc).__name__}: "
-                f"{first}); computing them eagerly",
-                stacklevel=4,
-            )
+            _warn_compile_failed("the plant's step Jacobians", exc, "computing them eagerly")
             _CORES[id(arm)] = (arm, None)
     if gX is None:
         with torch.enable_grad():
             Xb = X.detach().clone().requires_grad_(True)
             Ub = U.detach().clone().requires_grad_(True)
-            d, _ = arm._derivative(_as_state(list(Xb.split(widths, -1))), Ub)
-            out = torch.cat([d.qd, d.activation], -1)  # (m, 2 + M): qdd, da/dt
-            cot = torch.zeros((3, m, 2 + M), dtype=X.dtype, device=X.device)
-            cot[0, :, 0] = 1.0
-            cot[1, :, 1] = 1.0
-            cot[2, :, 2:] = 1.0
-            gX, gU = torch.autograd.grad(out, (Xb, Ub), cot, is_grads_batched=True)
+            out = _rates(arm, widths, Xb, Ub)
+            gX, gU = torch.autograd.grad(out, (Xb, Ub), _cotangents(X, U), is_grads_batched=True)
     n = X.shape[-1]
     J_qdd = gX[:2].transpose(0, 1)  # (m, 2, n): d qdd / d (q, qd, a)
     dfa = gX[2, :, 4:]  # (m, M): d f_j / d a_j
@@ -367,15 +362,19 @@ def _states_forward(arm: Arm, s0: list[torch.Tensor], u: torch.Tensor) -> list[t
 _RUNNERS: dict = {}
 
 
-def _compile_failed(arm: Arm, exc: Exception) -> None:
+def _warn_compile_failed(what: str, exc: Exception, instead: str) -> None:
+    """The one-line warning of a compiled path that failed and falls back to eager."""
     import warnings
 
     first = (str(exc).strip().splitlines() or [""])[0][:200]
     warnings.warn(
-        f"torch.compile of the fused rollout failed ({type(exc).__name__}: {first}); "
-        "running its forward eagerly",
-        stacklevel=3,
+        f"torch.compile of {what} failed ({type(exc).__name__}: {first}); {instead}",
+        stacklevel=4,
     )
+
+
+def _compile_failed(arm: Arm, exc: Exception) -> None:
+    _warn_compile_failed("the fused rollout", exc, "running its forward eagerly")
     _RUNNERS[id(arm)] = None
 
 

@@ -217,11 +217,7 @@ class Reacher(nn.Module):
             err = self.task.final_error_mm(t.hand_pos, targets)
             return Outcome(loss, err, t.hand_pos, t.hand_vel, extra)
         if fused:
-            from .adjoint import fused_execute, fused_states
-
-            z = fused_execute(self.exec_net, x_e0, self.execution_steps)
-            s = fused_states(self.arm, self.start_state(x_e0.shape[0]), z)
-            p, v = self.arm.hand(ArmState(s.q[-1], s.qd[-1], s.activation[-1]))
+            p, v = self._final_hand_of(self._fused_reach(x_e0)[1])
         else:
             p, v = self.final_hand(x_e0)
         loss = self.task.loss(p, v, targets)  # eq. (32)
@@ -244,10 +240,7 @@ class Reacher(nn.Module):
         start = self.start_state(x_e0.shape[0])
         every = None
         if fused:
-            from .adjoint import fused_execute, fused_states
-
-            z = fused_execute(self.exec_net, x_e0, self.execution_steps)
-            every = fused_states(self.arm, start, z)
+            z, every = self._fused_reach(x_e0)
             idx = sample_steps(self.execution_steps, cost.sample_every_steps)
             steps = torch.tensor(idx, dtype=torch.int64)
             q_s, qd_s = every.q[idx], every.qd[idx]
@@ -267,11 +260,23 @@ class Reacher(nn.Module):
             p, v = pos[-1], vel[-1]
         else:
             if every is not None:
-                p, v = self.arm.hand(ArmState(every.q[-1], every.qd[-1], every.activation[-1]))
+                p, v = self._final_hand_of(every)
             else:
                 p, v = self.arm.hand(simulate(self.arm, z, start, record=False))
             res = targets.new_zeros(targets.shape[0], 0)
         return TrajectoryTerms(p, v, res, cost.effort(z))
+
+    def _fused_reach(self, x_e0: torch.Tensor) -> tuple[torch.Tensor, ArmState]:
+        """Excitations (T, B, 9) and every arm state ((T + 1, B, width) fields) of reaches from
+        x_e0, differentiable by the fused adjoint (``neuromotor.adjoint``)."""
+        from .adjoint import fused_execute, fused_states
+
+        z = fused_execute(self.exec_net, x_e0, self.execution_steps)
+        return z, fused_states(self.arm, self.start_state(x_e0.shape[0]), z)
+
+    def _final_hand_of(self, every: ArmState) -> tuple[torch.Tensor, torch.Tensor]:
+        """Hand position and velocity at the last of stacked states."""
+        return self.arm.hand(ArmState(every.q[-1], every.qd[-1], every.activation[-1]))
 
     def loss_from_initial_states(self, x_e0: torch.Tensor, targets: torch.Tensor) -> torch.Tensor:
         """The task's loss (batch,) m^2 of reaches from x_e0 (batch, N) to targets (batch, 2) m."""

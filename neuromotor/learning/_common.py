@@ -100,3 +100,24 @@ class DivergenceGuard:
                 "params": [b.to(p).clone() for p, b in zip(params, best["params"], strict=True)],
             }
         )
+
+
+class GuardedLearner:
+    """The divergence guard's readings on a learner that holds one as ``self.guard``."""
+
+    guard: DivergenceGuard
+
+    @property
+    def backoff_scale(self) -> float:
+        """The divergence guard's step multiplier."""
+        return self.guard.scale
+
+    @property
+    def resets(self) -> int:
+        """How often the divergence guard went back to the best weights."""
+        return self.guard.resets
+
+    @property
+    def best(self) -> dict | None:
+        """The best weights so far and their errors (mm), or None."""
+        return self.guard.best

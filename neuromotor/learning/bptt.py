@@ -43,8 +43,8 @@ import torch
 from torch import nn
 
 from ..adjoint import fused_prepare
-from ..rollout import Reacher
-from ._common import DivergenceGuard, learner_inputs
+from ..rollout import Outcome, Reacher
+from ._common import DivergenceGuard, GuardedLearner, learner_inputs
 
 __all__ = ["BPTTConfig", "BPTT", "SCHEDULES", "GRADIENTS"]
 
@@ -190,7 +190,7 @@ class BPTTConfig:
         return lr
 
 
-class BPTT:
+class BPTT(GuardedLearner):
     """Adam on the exact gradient of the mean loss (eq. 32) through the plant.
 
     Args:
@@ -225,21 +225,6 @@ class BPTT:
         self.generator = torch.Generator().manual_seed(0) if generator is None else generator
 
     @property
-    def backoff_scale(self) -> float:
-        """The divergence guard's step multiplier."""
-        return self.guard.scale
-
-    @property
-    def resets(self) -> int:
-        """How often the divergence guard went back to the best weights."""
-        return self.guard.resets
-
-    @property
-    def best(self) -> dict | None:
-        """The best weights so far and their errors (mm), or None."""
-        return self.guard.best
-
-    @property
     def episodes_per_update(self) -> int:
         return self.config.repeats * self.targets.shape[0] + self.config.random_targets
 
@@ -253,6 +238,25 @@ class BPTT:
         p_S = task.start_hand(dtype=torch.float64)
         pts = p_S + r[:, None] * torch.stack([torch.cos(phi), torch.sin(phi)], -1)
         return pts.to(dtype=ref.dtype, device=ref.device)
+
+    def rollout(self, random_targets: bool = True) -> tuple[torch.Tensor, Outcome]:
+        """The update's reaches, differentiable by the configured gradient path.
+
+        Args:
+            random_targets: draw the configured random targets after the training targets
+                (False: the training targets' ``repeats`` copies alone, no draw).
+
+        Returns:
+            the targets (batch, 2), m, and the task's ``Outcome`` of their reaches.
+        """
+        c = self.config
+        targets = self.targets.repeat(c.repeats, 1)
+        if random_targets and c.random_targets:
+            targets = torch.cat([targets, self._random_targets()])
+        u = self.reacher.task.input(targets)
+        fused = c.gradient == "fused"
+        x_e0 = fused_prepare(self.net, u) if fused else self.net.final_state(u)
+        return targets, self.reacher.outcome(x_e0, targets, fused=fused)
 
     def step(self, progress: float) -> dict:
         """One Adam step on the mean loss.
@@ -269,14 +273,8 @@ class BPTT:
         """
         c = self.config
         n = self.targets.shape[0]
-        targets = self.targets.repeat(c.repeats, 1)
-        m = len(targets)  # the training targets come first
-        if c.random_targets:
-            targets = torch.cat([targets, self._random_targets()])
-        u = self.reacher.task.input(targets)
-        fused = c.gradient == "fused"
-        x_e0 = fused_prepare(self.net, u) if fused else self.net.final_state(u)
-        outcome = self.reacher.outcome(x_e0, targets, fused=fused)
+        m = c.repeats * n  # the training targets come first
+        targets, outcome = self.rollout()
         loss = outcome.loss  # eq. (32)
         if not torch.isfinite(loss).all():
             raise FloatingPointError("non-finite loss in a BPTT rollout")

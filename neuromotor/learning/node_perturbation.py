@@ -68,7 +68,7 @@ from torch import nn
 from ..networks import PREPARATION_STEPS, rate
 from ..rollout import Reacher
 from ._common import PARAMS as _PARAMS
-from ._common import DivergenceGuard, learner_inputs
+from ._common import DivergenceGuard, GuardedLearner, learner_inputs
 
 __all__ = [
     "RunningBaseline",
@@ -435,7 +435,7 @@ def _perturbed_rollout(reacher, prep_net, targets, noise):
 
 
 # ---------------------------------------------------------------------- the learner
-class NodePerturbation:
+class NodePerturbation(GuardedLearner):
     """The node-perturbation learner: noise, rollouts, baseline and updates of ``prep_net``.
 
     All randomness comes from ``generator`` (its state is part of ``state_dict``).
@@ -475,10 +475,10 @@ class NodePerturbation:
         self.last_error_mm: torch.Tensor | None = None  # noise-free errors, previous update
         self.optimizer = None
         step = config.step
-        self.guard = DivergenceGuard(
-            step.divergence_ratio if isinstance(step, AdamStep) else None,
-            getattr(step, "backoff", 0.5),
-            getattr(step, "recovery_updates", 50),
+        self.guard = (  # only the Adam step has a guard; the others read ratio None
+            DivergenceGuard(step.divergence_ratio, step.backoff, step.recovery_updates)
+            if isinstance(step, AdamStep)
+            else DivergenceGuard(None, 0.5, 1)
         )
         if isinstance(config.step, AdamStep):
             s = config.step
@@ -691,28 +691,11 @@ class NodePerturbation:
                     p.copy_(b + scale * d)
             return norm * scale
 
-    @property
-    def backoff_scale(self) -> float:
-        """The divergence guard's step multiplier (``AdamStep.divergence_ratio``)."""
-        return self.guard.scale
-
-    @property
-    def resets(self) -> int:
-        """How often the divergence guard went back to the best weights."""
-        return self.guard.resets
-
-    @property
-    def best(self) -> dict | None:
-        """The best weights so far and their noise-free errors (mm), or None."""
-        return self.guard.best
-
     def _diverged(self, error_mm: torch.Tensor | None) -> bool:
         """Divergence guard (``AdamStep.divergence_ratio``, ``learning._common.DivergenceGuard``).
 
         Returns True when the weights were reset (the update is then skipped).
         """
-        if self.guard.ratio is None:
-            return False
         if self.guard.check(error_mm, self.params, self.optimizer):
             self.last_error_mm = self.guard.best["error_mm"].clone()
             return True
