@@ -317,3 +317,36 @@ def test_random_targets_add_reaches_and_resume(task64, arm64):
     assert torch.equal(b._random_targets(), nxt)  # the generator's state is resumed
     with pytest.raises(ValueError, match="random_targets"):
         BPTTConfig(random_targets=-1)
+
+
+def test_random_targets_are_uniform_on_the_disk(task64, arm64):
+    """Uniform on the disk: E[r^2] = R^2 / 2 (R^2 / 3 if r itself were uniform), angles even."""
+    net, reacher = _setup(task64, arm64)
+    cfg = BPTTConfig(random_targets=4000)
+    learner = BPTT(
+        cfg, net, reacher, task64.targets(dtype=F64)[:1], torch.Generator().manual_seed(1)
+    )
+    d = learner._random_targets() - task64.start_hand(dtype=F64)
+    r2 = (d**2).sum(-1) / task64.radius_m**2
+    # standard errors 0.0046 (r^2) and 0.011 (cos, sin): bounds at about 4 of them; measured
+    # 0.4966, 0.008 and -0.002
+    assert float(r2.mean()) == pytest.approx(0.5, abs=0.02)
+    phi = torch.atan2(d[:, 1], d[:, 0])
+    assert abs(float(torch.cos(phi).mean())) < 0.045 and abs(float(torch.sin(phi).mean())) < 0.045
+
+
+def test_divergence_guard_fires_just_above_its_ratio():
+    from neuromotor.learning._common import DivergenceGuard
+
+    w = torch.nn.Parameter(torch.zeros(3))
+    opt = torch.optim.Adam([w], lr=0.1)
+    guard = DivergenceGuard(2.5, 0.5, 10)
+    assert not guard.check(torch.tensor([2.0]), [w], opt)  # the best so far: 2 mm
+    with torch.no_grad():
+        w.fill_(1.0)
+    assert not guard.check(torch.tensor([4.99]), [w], opt)  # below 2.5 x 2 mm: kept
+    assert guard.scale == 1.0 and torch.equal(w, torch.ones(3))
+    assert guard.check(torch.tensor([5.01]), [w], opt)  # above it: back to the best weights
+    assert guard.resets == 1 and guard.scale == 0.5 and torch.equal(w, torch.zeros(3))
+    assert not guard.check(torch.tensor([3.0]), [w], opt)
+    assert guard.scale == pytest.approx(0.5 * 2 ** (1 / 10))  # recovery by 1/backoff^(1/10)
