@@ -152,7 +152,7 @@ def _seed(text: str) -> int:
 
 def _add_train(sub) -> None:
     p = sub.add_parser("train", help="train the preparation network on center-out reaching")
-    p.add_argument("--method", choices=["node-perturbation", "bptt"], default=None)
+    p.add_argument("--method", choices=["node-perturbation", "bptt", "subspace"], default=None)
     p.add_argument("--network", choices=["two-rnn", "one-rnn"], default=None)
     p.add_argument(
         "--task",

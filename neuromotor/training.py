@@ -45,6 +45,7 @@ from .learning.node_perturbation import (
     PlainStep,
     RunningBaseline,
 )
+from .learning.subspace import SubspaceConfig, SubspacePerturbation
 from .networks import ExecutionInit, ExecutionRNN, OneRNN, PreparationInit, PreparationRNN
 from .plant.arm import Arm, fast_compile_options
 from .plant.muscle import CompliantTendon, RigidTendon
@@ -71,6 +72,7 @@ NETWORKS = ("two-rnn", "one-rnn")
 for _cls in (
     NodePerturbationConfig,
     BPTTConfig,
+    SubspaceConfig,
     AdamStep,
     PlainStep,
     NoiseFreeBaseline,
@@ -85,6 +87,13 @@ BPTT_EPISODES = 16_000
 """Budget of ``TrainingConfig.make("bptt")``, episodes (2 000 updates of the 8 targets)."""
 BPTT_EVAL_EVERY = 80
 """Episodes between the noise-free evaluations of ``TrainingConfig.make("bptt")`` (10 updates)."""
+SUBSPACE_EPISODES = 120_000
+"""Budget of ``TrainingConfig.make("subspace")``, episodes."""
+SUBSPACE_EVAL_EVERY = 2_000
+"""Episodes between the noise-free evaluations of ``TrainingConfig.make("subspace")``."""
+METHODS = ("node-perturbation", "bptt", "subspace")
+"""The learners ``TrainingConfig.make`` and ``neuromotor train --method`` know."""
+_LEARNERS = (NodePerturbationConfig, BPTTConfig, SubspaceConfig)
 
 
 def _int(name: str, v, minimum: int) -> int:
@@ -133,7 +142,7 @@ class TrainingConfig:
             the paper's); the node-perturbation noise has N dimensions per step.
     """
 
-    learner: NodePerturbationConfig | BPTTConfig = field(
+    learner: NodePerturbationConfig | BPTTConfig | SubspaceConfig = field(
         default_factory=NodePerturbationConfig.default
     )
     network: str = "two-rnn"
@@ -152,9 +161,15 @@ class TrainingConfig:
     n_neurons: int = 200
 
     def __post_init__(self) -> None:
-        if not isinstance(self.learner, NodePerturbationConfig | BPTTConfig):
+        if not isinstance(self.learner, _LEARNERS):
             raise ValueError(
-                f"learner must be a NodePerturbationConfig or BPTTConfig, got {self.learner!r}"
+                "learner must be a NodePerturbationConfig, BPTTConfig or SubspaceConfig, got "
+                f"{self.learner!r}"
+            )
+        if isinstance(self.learner, SubspaceConfig) and self.network != "two-rnn":
+            raise ValueError(
+                "the subspace learner needs network='two-rnn': a one-RNN's weights also drive "
+                "the execution, whose credit a probe of x_e(0) does not assign"
             )
         if self.network not in NETWORKS:
             raise ValueError(f"network must be one of {NETWORKS}, got {self.network!r}")
@@ -181,8 +196,10 @@ class TrainingConfig:
 
     @property
     def method(self) -> str:
-        """``"node-perturbation"`` or ``"bptt"``."""
-        return "bptt" if isinstance(self.learner, BPTTConfig) else "node-perturbation"
+        """``"node-perturbation"``, ``"bptt"`` or ``"subspace"``."""
+        if isinstance(self.learner, BPTTConfig):
+            return "bptt"
+        return "subspace" if isinstance(self.learner, SubspaceConfig) else "node-perturbation"
 
     @classmethod
     def make(
@@ -201,8 +218,12 @@ class TrainingConfig:
             learner = BPTTConfig.default()
             sized = {"episodes": BPTT_EPISODES, "eval_every": BPTT_EVAL_EVERY}
             changes = {**sized, "checkpoint_every": BPTT_EPISODES // 4, **changes}
+        elif method == "subspace":
+            learner = SubspaceConfig.default()
+            sized = {"episodes": SUBSPACE_EPISODES, "eval_every": SUBSPACE_EVAL_EVERY}
+            changes = {**sized, "checkpoint_every": SUBSPACE_EPISODES // 4, **changes}
         else:
-            raise ValueError(f"method must be 'node-perturbation' or 'bptt', got {method!r}")
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         return cls(learner=changes.pop("learner", learner), network=network, **changes)
 
     @classmethod
@@ -274,6 +295,8 @@ def _rollout_batch(learner, n_targets: int) -> int:
     """Episodes per plant rollout of a learner (one update's batch)."""
     if isinstance(learner, BPTTConfig):
         return learner.repeats * n_targets + learner.random_targets
+    if isinstance(learner, SubspaceConfig):
+        return learner.probes_per_target * n_targets
     if learner.sequential:
         return 1
     extra = n_targets if isinstance(learner.baseline, NoiseFreeBaseline) else 0
@@ -317,6 +340,8 @@ def _learner(config: TrainingConfig, s: Setup):
     gen = torch.Generator().manual_seed(_stream_seed(config.seed, 2))
     if isinstance(config.learner, BPTTConfig):
         return BPTT(config.learner, s.net, s.reacher, s.targets, gen)
+    if isinstance(config.learner, SubspaceConfig):
+        return SubspacePerturbation(config.learner, s.net, s.reacher, s.targets, gen)
     return NodePerturbation(config.learner, s.net, s.reacher, s.targets, gen)
 
 

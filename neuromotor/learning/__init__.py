@@ -1,4 +1,5 @@
-"""Learning rules for the preparation network: node perturbation (Sec. III-B) and BPTT."""
+"""Learning rules for the preparation network: node perturbation (Sec. III-B), BPTT, and
+perturbation in the potent subspace of the initial state."""
 
 from .bptt import BPTT, BPTTConfig
 from .node_perturbation import (
@@ -12,6 +13,7 @@ from .node_perturbation import (
     eligibility,
     perturbed_rollout,
 )
+from .subspace import SubspaceConfig, SubspacePerturbation
 
 __all__ = [
     "AdamStep",
@@ -23,6 +25,8 @@ __all__ = [
     "NoiseFreeBaseline",
     "PlainStep",
     "RunningBaseline",
+    "SubspaceConfig",
+    "SubspacePerturbation",
     "eligibility",
     "perturbed_rollout",
 ]

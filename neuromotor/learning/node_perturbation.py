@@ -59,6 +59,7 @@ fluctuation cannot inflate ``||J_p||``.
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -238,6 +239,11 @@ class NodePerturbationConfig:
             error (eq. 32 is quadratic), ``K_k`` proportional to the error minimizes the total
             variance for a fixed number of episodes. The estimate stays unbiased (each target's
             mean is divided by its own ``K_k``) and the batch size stays fixed.
+        noise_steps: inject the noise only in the last ``noise_steps`` preparation steps (None:
+            all of them, the paper's rule). ``1`` is noise at a single time step: ``x_e(0)`` is
+            perturbed in N dimensions instead of T x N, and the eligibility keeps only that
+            step's term, so the estimate is of the gradient through the last step's drive (a
+            truncated gradient, not the whole one; ``single_step()``).
     """
 
     sigma: float = 0.1
@@ -251,9 +257,12 @@ class NodePerturbationConfig:
     sigma_reference_mm: float | None = None
     sigma_min: float = 1e-3
     draws_by_error: bool = False
+    noise_steps: int | None = None
 
     def __post_init__(self) -> None:
         _positive("sigma", self.sigma)
+        if self.noise_steps is not None:
+            _positive_int("noise_steps", self.noise_steps)
         if not isinstance(self.draws_by_error, bool):
             raise ValueError(f"draws_by_error must be a bool, got {self.draws_by_error!r}")
         if self.draws_by_error and (
@@ -325,6 +334,15 @@ class NodePerturbationConfig:
             sigma_min=1e-3,
             draws_by_error=True,
         )
+
+    @classmethod
+    def single_step(cls, sigma: float = 0.3) -> NodePerturbationConfig:
+        """``default()`` with the noise at the last preparation step only (``noise_steps=1``).
+
+        One step of noise inside the dt/tau factor moves x_e(0) by ``a sigma`` per neuron,
+        against about ``sqrt(a / 2) sigma`` for noise at all 101 steps, hence the larger sigma.
+        """
+        return dataclasses.replace(cls.default(), sigma=sigma, noise_steps=1)
 
     @classmethod
     def paper(cls, eta: float = 0.02, sigma: float = 1.0) -> NodePerturbationConfig:
@@ -610,6 +628,8 @@ class NodePerturbation(GuardedLearner):
             if free:
                 idx = torch.cat([idx, torch.arange(n, device=self.device)])
                 noise[:, n_noisy:].zero_()
+        if c.noise_steps is not None and c.noise_steps < T:
+            noise[: T - c.noise_steps].zero_()  # noise in the last noise_steps steps only
         targets = self.targets[idx]
         loss, x_p, u, error_mm, r_prev = _perturbed_rollout(self.reacher, self.net, targets, noise)
         if not torch.isfinite(loss).all():

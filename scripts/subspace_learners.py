@@ -1,0 +1,228 @@
+"""The gradient-free learners beside node perturbation: the k sweep, the estimators, five seeds.
+
+    python scripts/subspace_learners.py --out runs/subspace            # train + report
+    python scripts/subspace_learners.py --out runs/subspace --docs     # also the docs
+
+Trains every run of ``RUNS`` (``neuromotor train`` in a fresh process, one torch thread, runs
+that finished kept, interrupted ones resumed) into ``OUT/NAME-seedS``, then writes
+``OUT/subspace_learners.json`` (the measures of
+``neuromotor.experiments.learner_comparison.run_measures`` per run, with the settings that
+differ from the method's default), ``OUT/subspace_learners.md`` (the table) and
+``OUT/subspace_learners.png`` (error against episodes: the k sweep, and the learners on five
+seeds). ``--docs`` copies the table into docs/learning.md (between its ``subspace-learners``
+markers), the figure to docs/figures/ and the JSON to docs/data/ (notebook 02 reads it).
+``--only GROUP`` trains one group of runs (``k``, ``estimators``, ``seeds``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from neuromotor.experiments.learner_comparison import (  # noqa: E402
+    _median,
+    error_curves,
+    run_measures,
+)
+from neuromotor.training import METRICS  # noqa: E402
+
+DOC = ROOT / "docs" / "learning.md"
+BEGIN, END = "<!-- subspace-learners:begin -->", "<!-- subspace-learners:end -->"
+EAGER = ("compile_plant=false",)  # the sweep's many batch sizes: no compilation per size
+SWEEP_EPISODES = 40_000
+SEED_EPISODES = 60_000
+
+RUNS = [  # (group, label, method, seeds, episodes, overrides)
+    *[
+        ("k", f"coordinate, k = {k}", "subspace", (0,), SWEEP_EPISODES, (f"learner.k={k}", *EAGER))
+        for k in (2, 4, 8, 16, 32)
+    ],
+    (
+        "k",
+        "reward, identity basis, k = 200, 32 pairs (full rank)",
+        "subspace",
+        (0,),
+        SWEEP_EPISODES,
+        (
+            "learner.estimator=reward",
+            "learner.basis=identity",
+            "learner.k=200",
+            "learner.pairs=32",
+            *EAGER,
+        ),
+    ),  # fmt: skip
+    (
+        "estimators",
+        "forward, k = 16",
+        "subspace",
+        (0,),
+        SWEEP_EPISODES,
+        ("learner.estimator=forward", *EAGER),
+    ),  # fmt: skip
+    (
+        "estimators",
+        "reward, k = 16, 4 pairs",
+        "subspace",
+        (0,),
+        SWEEP_EPISODES,
+        ("learner.estimator=reward", "learner.pairs=4", *EAGER),
+    ),  # fmt: skip
+    (
+        "estimators",
+        "random basis, coordinate, k = 16",
+        "subspace",
+        (0,),
+        SWEEP_EPISODES,
+        ("learner.basis=random", *EAGER),
+    ),  # fmt: skip
+    ("seeds", "subspace perturbation (default)", "subspace", (0, 1, 2, 3, 4), SEED_EPISODES, ()),
+    (
+        "seeds",
+        "node perturbation, noise at the last step only",
+        "node-perturbation",
+        (0, 1, 2, 3, 4),
+        SEED_EPISODES,
+        (),
+    ),  # fmt: skip
+]
+
+
+def _slug(label: str) -> str:
+    keep = "".join(ch if ch.isalnum() else "-" for ch in label.lower())
+    return "-".join(filter(None, keep.split("-")))[:48]
+
+
+def _train(method: str, seed: int, episodes: int, sets, out: Path) -> None:
+    cmd = [sys.executable, "-m", "neuromotor", "train", "--method", method, "--seed", str(seed)]
+    cmd += ["--episodes", str(episodes), "--no-progress", "--threads", "1"]
+    for kv in sets:
+        cmd += ["--set", kv]
+    cmd += ["--resume", str(out)] if (out / "checkpoint.pt").exists() else ["--out", str(out)]
+    print(" ".join(cmd), flush=True)
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    subprocess.run(cmd, check=True, cwd=ROOT, env=env)
+
+
+def _sets(method: str, overrides) -> list[str]:
+    if method == "node-perturbation" and not any(o.startswith("learner=") for o in overrides):
+        return [*overrides, "learner.sigma=0.3", "learner.noise_steps=1"]
+    return list(overrides)
+
+
+def table_markdown(summary: dict) -> str:
+    lines = [
+        "| group | learner | seed | episodes per update | final error | first at or below 1 mm "
+        "| wall time to 1 mm | time per episode | peak memory |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary["runs"]:
+        m = r["measures"]
+        first = m["first_1mm_episode"]
+        wall = m["first_1mm_wall_time_s"]
+        mem = "-" if m["peak_rss_mib"] is None else f"{m['peak_rss_mib']:.0f} MiB"
+        lines.append(
+            f"| {r['group']} | {r['label']} | {m['seed']} | {r['episodes_per_update']} | "
+            f"{m['final_error_mm']:.2f} mm | {'not reached' if first is None else f'{first:,d}'} "
+            f"| {'-' if wall is None else f'{wall:.0f} s'} | {m['ms_per_episode']:.2f} ms | "
+            f"{mem} |"
+        )
+    for label, med in summary["median"].items():
+        f = med["first_1mm_episode"]
+        lines.append(
+            f"| seeds | {label} | median | | {med['final_error_mm']:.2f} mm | "
+            f"{'not reached' if f is None else f'{f:,.0f}'} | | | |"
+        )
+    return "\n".join(lines).replace(",", "\u2009")
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--only", choices=sorted({r[0] for r in RUNS}), default=None)
+    p.add_argument("--no-train", action="store_true", help="report the finished runs only")
+    p.add_argument("--docs", action="store_true", help="write the docs table, figure and data")
+    args = p.parse_args(argv)
+    runs = []
+    for group, label, method, seeds, episodes, overrides in RUNS:
+        for seed in seeds:
+            d = args.out / f"{_slug(label)}-seed{seed}"
+            if not (d / METRICS).exists():
+                if args.no_train or (args.only and args.only != group):
+                    continue
+                _train(method, seed, episodes, _sets(method, overrides), d)
+            metrics = json.loads((d / METRICS).read_text())
+            runs.append((group, label, d, metrics))
+    if not runs:
+        sys.exit("no finished runs")
+    out = {"runs": [], "median": {}}
+    for group, label, d, m in runs:
+        per = m["episodes"] / max(m["updates"], 1)
+        out["runs"].append({
+            "group": group, "label": label, "dir": "/".join(d.parts[-2:]),
+            "episodes_per_update": round(per), "measures": run_measures(m),
+            "learner": m["config"]["learner"],
+        })  # fmt: skip
+    for label in {r["label"] for r in out["runs"] if r["group"] == "seeds"}:
+        ms = [r["measures"] for r in out["runs"] if r["label"] == label]
+        if len(ms) == 5:
+            out["median"][label] = {
+                k: _median([x[k] for x in ms])
+                for k in ("final_error_mm", "first_1mm_episode", "first_1mm_wall_time_s")
+            }
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "subspace_learners.json").write_text(json.dumps(out, indent=1))
+    table = table_markdown(out)
+    (args.out / "subspace_learners.md").write_text(table + "\n")
+    fig = args.out / "subspace_learners.png"
+    _figure(runs, fig)
+    print(table)
+    if args.docs:
+        text = DOC.read_text()
+        if BEGIN not in text or END not in text:
+            sys.exit(f"{DOC} lacks the {BEGIN} / {END} markers")
+        head, rest = text.split(BEGIN, 1)
+        _, tail = rest.split(END, 1)
+        DOC.write_text(head + BEGIN + "\n" + table + "\n" + END + tail)
+        shutil.copyfile(fig, ROOT / "docs" / "figures" / "subspace_learners.png")
+        shutil.copyfile(
+            args.out / "subspace_learners.json", ROOT / "docs" / "data" / "subspace_learners.json"
+        )
+        print(f"wrote the table into {DOC}, the figure and docs/data/subspace_learners.json")
+
+
+def _figure(runs, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True)
+    groups = {"k": axes[0], "estimators": axes[0], "seeds": axes[1]}
+    colors: dict = {}
+    for group, label, _, m in runs:
+        ax = groups[group]
+        c = colors.setdefault(label, f"C{len(colors) % 10}")
+        e = error_curves(m, "episode")
+        seen = label in {h.get_label() for h in ax.get_lines()}
+        ax.plot(e[:, 0], e[:, 1], color=c, lw=1.2, label=None if seen else label)
+    for ax, title in zip(axes, ("seed 0: k and the estimators", "five seeds"), strict=True):
+        ax.axhline(1.0, color="k", lw=0.6, ls="--")
+        ax.set(xlabel="episodes", yscale="log", title=title)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    axes[0].set_ylabel("noise-free mean error over A-H, mm")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
