@@ -12,6 +12,14 @@ differ from the method's default), ``OUT/subspace_learners.md`` (the table) and
 seeds). ``--docs`` copies the table into docs/learning.md (between its ``subspace-learners``
 markers), the figure to docs/figures/ and the JSON to docs/data/ (notebook 02 reads it).
 ``--only GROUP`` trains one group of runs (``k``, ``estimators``, ``seeds``).
+
+    python scripts/subspace_learners.py --cosines docs/data/subspace_cosine.json
+
+measures instead how much of the exact gradient each estimator sees (no training): at the
+initial weights of seed 0 and at the shipped node-perturbation run, the cosine between the exact
+``dL/dW`` (autograd through the plant) and (a) its part through the projection of
+``dL/dx_e(0)`` on the top-k Gramian directions, k = 2 ... 200, (b) the estimators' estimates at
+several probe sizes h (k = 16; the reward estimator with 4 pairs, 3 draws).
 """
 
 from __future__ import annotations
@@ -37,51 +45,45 @@ from neuromotor.training import METRICS  # noqa: E402
 DOC = ROOT / "docs" / "learning.md"
 BEGIN, END = "<!-- subspace-learners:begin -->", "<!-- subspace-learners:end -->"
 EAGER = ("compile_plant=false",)  # the sweep's many batch sizes: no compilation per size
-SWEEP_EPISODES = 40_000
+SWEEP_EPISODES = 30_000
 SEED_EPISODES = 60_000
 
 RUNS = [  # (group, label, method, seeds, episodes, overrides)
     *[
-        ("k", f"coordinate, k = {k}", "subspace", (0,), SWEEP_EPISODES, (f"learner.k={k}", *EAGER))
+        ("k", f"k = {k}", "subspace", (0,), SWEEP_EPISODES, (f"learner.k={k}", *EAGER))
         for k in (2, 4, 8, 16, 32)
     ],
     (
         "k",
-        "reward, identity basis, k = 200, 32 pairs (full rank)",
+        "k = 200, identity basis (full rank)",
         "subspace",
         (0,),
         SWEEP_EPISODES,
-        (
-            "learner.estimator=reward",
-            "learner.basis=identity",
-            "learner.k=200",
-            "learner.pairs=32",
-            *EAGER,
-        ),
+        ("learner.basis=identity", "learner.k=200", *EAGER),
     ),  # fmt: skip
     (
         "estimators",
-        "forward, k = 16",
-        "subspace",
-        (0,),
-        SWEEP_EPISODES,
-        ("learner.estimator=forward", *EAGER),
-    ),  # fmt: skip
-    (
-        "estimators",
-        "reward, k = 16, 4 pairs",
-        "subspace",
-        (0,),
-        SWEEP_EPISODES,
-        ("learner.estimator=reward", "learner.pairs=4", *EAGER),
-    ),  # fmt: skip
-    (
-        "estimators",
-        "random basis, coordinate, k = 16",
+        "k = 16, random basis",
         "subspace",
         (0,),
         SWEEP_EPISODES,
         ("learner.basis=random", *EAGER),
+    ),  # fmt: skip
+    (
+        "estimators",
+        "k = 16, coordinate",
+        "subspace",
+        (0,),
+        SWEEP_EPISODES,
+        ("learner.estimator=coordinate", *EAGER),
+    ),  # fmt: skip
+    (
+        "estimators",
+        "k = 8, forward",
+        "subspace",
+        (0,),
+        SWEEP_EPISODES,
+        ("learner.estimator=forward", "learner.k=8", *EAGER),
     ),  # fmt: skip
     ("seeds", "subspace perturbation (default)", "subspace", (0, 1, 2, 3, 4), SEED_EPISODES, ()),
     (
@@ -143,13 +145,71 @@ def table_markdown(summary: dict) -> str:
     return "\n".join(lines).replace(",", "\u2009")
 
 
+def cosines(path: Path) -> dict:
+    """The cosines of the module docstring, written to ``path`` (JSON) and returned."""
+    import torch
+
+    from neuromotor.learning.subspace import SubspaceConfig, SubspacePerturbation, gramian_basis
+    from neuromotor.training import TrainingConfig, build, load_trained
+
+    torch.set_num_threads(1)
+
+    def flat(ts):
+        return torch.cat([t.reshape(-1) for t in ts])
+
+    def cos(a, b) -> float:
+        return float(a @ b / (a.norm() * b.norm()))
+
+    out = {"threads": 1, "states": {}}
+    states = {
+        "initial weights, seed 0": build(TrainingConfig.make(seed=0, compile_plant=False)),
+        "trained (shipped node-perturbation run, seed 0)": load_trained(
+            ROOT / "neuromotor" / "pretrained" / "np-two-rnn-seed0"
+        )[1],
+    }
+    for name, s in states.items():
+        net, reacher, targets = s.net, s.reacher, s.targets
+        params = [net.J_p, net.B_p, net.b_p]
+        x = net.final_state(s.task.input(targets))
+        xl = x.detach().requires_grad_(True)
+        o = reacher.outcome(xl, targets)
+        (g_x,) = torch.autograd.grad(o.loss.mean(), xl)
+        g = flat(torch.autograd.grad(x, params, g_x, retain_graph=True))
+        entry = {"mean_error_mm": float(o.error_mm.mean()), "projection": {}, "estimators": {}}
+        for k in (2, 4, 8, 16, 32, 64, 128, 200):
+            U = gramian_basis(s.exec_net, k)
+            p_x = g_x @ U @ U.T
+            share = float((p_x.norm(dim=1) / g_x.norm(dim=1)).mean())
+            g_k = flat(torch.autograd.grad(x, params, p_x, retain_graph=True))
+            entry["projection"][str(k)] = {"x_share": share, "weights_cosine": cos(g_k, g)}
+        for est, extra in (("coordinate", {}), ("forward", {}), ("reward", {"pairs": 4})):
+            for h in (1e-3, 1e-2, 5e-2):
+                cfg = SubspaceConfig(k=16, estimator=est, h=h, h_reference_mm=None, **extra)
+                vals = []
+                for draw in range(3 if est == "reward" else 1):
+                    gen = torch.Generator().manual_seed(draw)
+                    learner = SubspacePerturbation(cfg, net, reacher, targets, gen)
+                    vals.append(cos(flat(learner.gradient_estimate(learner.probe())), g))
+                entry["estimators"][f"{est}, h = {h:g}"] = vals
+        out["states"][name] = entry
+        print(name, json.dumps(entry, indent=1), flush=True)
+    path.write_text(json.dumps(out, indent=1))
+    return out
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--cosines", type=Path, default=None, metavar="JSON")
+    p.add_argument("--out", type=Path)
     p.add_argument("--only", choices=sorted({r[0] for r in RUNS}), default=None)
     p.add_argument("--no-train", action="store_true", help="report the finished runs only")
     p.add_argument("--docs", action="store_true", help="write the docs table, figure and data")
     args = p.parse_args(argv)
+    if args.cosines is not None:
+        cosines(args.cosines)
+        return
+    if args.out is None:
+        p.error("--out is required (or --cosines)")
     runs = []
     for group, label, method, seeds, episodes, overrides in RUNS:
         for seed in seeds:

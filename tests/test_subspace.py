@@ -121,7 +121,7 @@ def test_reward_estimator_is_unbiased_for_the_projected_gradient(task64, arm64):
 def test_full_rank_identity_basis_gives_the_whole_gradient(task64, arm64):
     net, reacher = _setup(task64, arm64)
     targets = task64.targets(dtype=F64)[[2]]
-    cfg = SubspaceConfig(k=N, basis="identity", h=1e-5, h_reference_mm=None)
+    cfg = SubspaceConfig(k=N, basis="identity", estimator="coordinate", h=1e-5, h_reference_mm=None)
     learner = SubspacePerturbation(cfg, net, reacher, targets, torch.Generator().manual_seed(0))
     got = learner.gradient_estimate(learner.probe())
     u = task64.input(targets)
@@ -134,7 +134,7 @@ def test_full_rank_identity_basis_gives_the_whole_gradient(task64, arm64):
 def test_step_accounts_episodes_and_lowers_the_loss(task64, arm64):
     net, reacher = _setup(task64, arm64)
     targets = task64.targets(dtype=F64)[[0, 4]]
-    cfg = SubspaceConfig(k=3, h=1e-3)
+    cfg = SubspaceConfig(k=3, estimator="coordinate", h=1e-3)
     learner = SubspacePerturbation(cfg, net, reacher, targets, torch.Generator().manual_seed(0))
     first = learner.step(0.0)
     assert first["episodes"] == learner.episodes_per_update == 2 * (2 * 3 + 1)

@@ -50,6 +50,7 @@ nor in space. docs/learning.md sets the equations beside eqs. (12)-(17).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -69,6 +70,11 @@ basis, or antithetic pairs along random directions of it."""
 
 BASES = ("gramian", "random", "identity")
 """Where the k directions of the subspace come from."""
+
+
+STEP = dataclasses.replace(DEFAULT_STEP, lr=3e-2)
+"""The default step: node perturbation's default step (``DEFAULT_STEP``) at three times the size
+(3e-2 for ``B_p`` and ``b_p``, 3e-3 for ``J_p``), as the prototype of this rule used."""
 
 
 def _positive(name: str, v) -> float:
@@ -101,12 +107,12 @@ class SubspaceConfig:
 
     k: int = 16
     basis: str = "gramian"
-    estimator: str = "coordinate"
+    estimator: str = "reward"
     h: float = 0.05
     h_reference_mm: float | None = 10.0
     h_min: float = 1e-3
     pairs: int = 4
-    step: AdamStep = DEFAULT_STEP
+    step: AdamStep = STEP
 
     def __post_init__(self) -> None:
         _count("k", self.k)
