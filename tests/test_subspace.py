@@ -223,3 +223,21 @@ def test_single_step_node_perturbation_perturbs_only_the_last_step(task64, arm64
     assert bool((noise[-1] != 0).all())
     with pytest.raises(ValueError, match="noise_steps must be"):
         NodePerturbationConfig(noise_steps=0)
+
+
+def test_switch_to_coordinate_differences_below_the_error(task64, arm64):
+    net, reacher = _setup(task64, arm64)
+    targets = task64.targets(dtype=F64)[[0, 4]]
+    cfg = SubspaceConfig(k=3, pairs=2, h=1e-3, coordinate_below_mm=1e6)
+    learner = SubspacePerturbation(cfg, net, reacher, targets, torch.Generator().manual_seed(0))
+    assert learner.estimator == "reward"  # no error read yet
+    assert learner.step(0.0)["episodes"] == 2 * (2 * 2 + 1)
+    assert learner.estimator == "coordinate"
+    assert learner.episodes_per_update == 2 * (2 * 3 + 1)
+    assert learner.step(0.0)["episodes"] == 2 * (2 * 3 + 1)
+    never = SubspaceConfig(k=3, pairs=2, h=1e-3, coordinate_below_mm=1e-9)
+    other = SubspacePerturbation(never, net, reacher, targets, torch.Generator().manual_seed(0))
+    other.step(0.0)
+    assert other.estimator == "reward"
+    with pytest.raises(ValueError, match="coordinate_below_mm must be"):
+        SubspaceConfig(coordinate_below_mm=0.0)

@@ -102,6 +102,11 @@ class SubspaceConfig:
             1)`` with ``err_j`` its noise-free error at the previous update, mm (None: fixed).
         h_min: the smallest probe.
         pairs: ``"reward"`` only: antithetic pairs per target per update, P.
+        coordinate_below_mm: switch to ``"coordinate"`` once the previous update's mean
+            noise-free error is below this, mm (None: never). Near a solution the per-target
+            gradients largely cancel in their sum, so the noise of a random-direction estimate no
+            longer averages out over the targets while the deterministic differences keep their
+            cosine with the exact gradient (``scripts/subspace_learners.py --cosines``).
         step: the Adam step on the estimate (``AdamStep``; node perturbation's default).
     """
 
@@ -112,6 +117,7 @@ class SubspaceConfig:
     h_reference_mm: float | None = 10.0
     h_min: float = 1e-3
     pairs: int = 4
+    coordinate_below_mm: float | None = None
     step: AdamStep = STEP
 
     def __post_init__(self) -> None:
@@ -125,6 +131,8 @@ class SubspaceConfig:
         if self.h_reference_mm is not None:
             _positive("h_reference_mm", self.h_reference_mm)
         _count("pairs", self.pairs)
+        if self.coordinate_below_mm is not None:
+            _positive("coordinate_below_mm", self.coordinate_below_mm)
         if not isinstance(self.step, AdamStep):
             raise ValueError(f"step must be an AdamStep(...), got {self.step!r}")
 
@@ -135,10 +143,14 @@ class SubspaceConfig:
 
     @property
     def probes_per_target(self) -> int:
-        """Rollouts per target per update (the noise-free one included)."""
-        if self.estimator == "coordinate":
+        """Rollouts per target per update of ``estimator`` (the noise-free one included)."""
+        return self.probes_of(self.estimator)
+
+    def probes_of(self, estimator: str) -> int:
+        """Rollouts per target per update of ``estimator``."""
+        if estimator == "coordinate":
             return 2 * self.k + 1
-        if self.estimator == "forward":
+        if estimator == "forward":
             return self.k + 1
         return 2 * self.pairs + 1
 
@@ -243,9 +255,21 @@ class SubspacePerturbation(GuardedLearner):
         self.optimizer = torch.optim.Adam(groups, lr=st.lr, betas=(st.beta1, st.beta2), eps=st.eps)
 
     @property
+    def estimator(self) -> str:
+        """The estimator of the next update (``coordinate_below_mm`` may have switched it)."""
+        c = self.config
+        if (
+            c.coordinate_below_mm is not None
+            and self.last_error_mm is not None
+            and float(self.last_error_mm.mean()) < c.coordinate_below_mm
+        ):
+            return "coordinate"
+        return c.estimator
+
+    @property
     def episodes_per_update(self) -> int:
-        """Rollouts per update (the noise-free ones included)."""
-        return self.targets.shape[0] * self.config.probes_per_target
+        """Rollouts of the next update (the noise-free ones included)."""
+        return self.targets.shape[0] * self.config.probes_of(self.estimator)
 
     def probe_sizes(self) -> torch.Tensor:
         """Probe size per target (n_targets,) from the previous update's errors."""
@@ -260,7 +284,7 @@ class SubspacePerturbation(GuardedLearner):
     def _directions(self, n: int) -> torch.Tensor:
         """(n, m, k) probe directions in subspace coordinates: the basis vectors, or z_p."""
         c = self.config
-        if c.estimator != "reward":
+        if self.estimator != "reward":
             return torch.eye(c.k, dtype=self.U.dtype, device=self.U.device).expand(n, -1, -1)
         z = torch.randn((n, c.pairs, c.k), generator=self.generator, dtype=torch.float64)
         return z.to(self.U)
@@ -284,7 +308,7 @@ class SubspacePerturbation(GuardedLearner):
             m = z.shape[1]
             step = (h[:, None, None] * z) @ self.U.T  # (n, m, N)
             parts = [x, (x[:, None] + step).reshape(-1, N)]
-            if self.config.estimator != "forward":
+            if self.estimator != "forward":
                 parts.append((x[:, None] - step).reshape(-1, N))
             sides = len(parts) - 1
             tgt = torch.cat([self.targets, self.targets.repeat_interleave(m, 0).repeat(sides, 1)])
@@ -295,8 +319,8 @@ class SubspacePerturbation(GuardedLearner):
         plus = loss[n : n + n * m].view(n, m)
         minus = loss[n + n * m :].view(n, m) if sides == 2 else None
         return {"u": u, "z": z, "h": h, "loss0": loss[:n], "loss_plus": plus,
-                "loss_minus": minus, "error_mm": o.error_mm[:n],
-                "mean_loss": float(loss.mean())}  # fmt: skip
+                "loss_minus": minus, "error_mm": o.error_mm[:n], "episodes": len(tgt),
+                "estimator": self.estimator, "mean_loss": float(loss.mean())}  # fmt: skip
 
     def gradient_estimate(self, p: dict) -> list[torch.Tensor]:
         """The estimate of ``dL/dW`` (the mean loss over the targets, m^2 per unit weight) from a
@@ -307,7 +331,7 @@ class SubspacePerturbation(GuardedLearner):
             dl = (p["loss_plus"] - p["loss_minus"]) / (2.0 * h)  # (n, m)
         else:
             dl = (p["loss_plus"] - p["loss0"][:, None]) / h
-        d = (dl[:, :, None] * p["z"]).mean(1) if self.config.estimator == "reward" else dl
+        d = (dl[:, :, None] * p["z"]).mean(1) if p["estimator"] == "reward" else dl
         g_x = (d @ self.U.T) / n  # (n, N): U d_j, of the mean over the targets
         _, rates = _prepare_linear(self.net, p["u"], self.preparation_steps)
         return list(_vjp(self.net, p["u"], rates, g_x))
@@ -323,7 +347,7 @@ class SubspacePerturbation(GuardedLearner):
         p = self.probe()
         err = p["error_mm"]
         info = {
-            "episodes": self.episodes_per_update,
+            "episodes": p["episodes"],
             "loss": p["mean_loss"],
             "noise_free_loss": p["loss0"],
             "noise_free_error_mm": err,
