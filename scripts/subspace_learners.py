@@ -43,7 +43,6 @@ from neuromotor.experiments.learner_comparison import (  # noqa: E402
 from neuromotor.training import METRICS  # noqa: E402
 
 DOC = ROOT / "docs" / "learning.md"
-BEGIN, END = "<!-- subspace-learners:begin -->", "<!-- subspace-learners:end -->"
 EAGER = ("compile_plant=false",)  # the sweep's many batch sizes: no compilation per size
 SWEEP_EPISODES = 30_000
 SEED_EPISODES = 60_000
@@ -197,16 +196,52 @@ def cosines(path: Path) -> dict:
     return out
 
 
+def cosine_markdown(data: dict) -> str:
+    """The cosine table of the docs from ``cosines``' JSON."""
+    states = list(data["states"].items())
+    head = " | ".join(f"{name} ({e['mean_error_mm']:.1f} mm)" for name, e in states)
+    lines = [f"| what | {head} |", "|---|" + "---|" * len(states)]
+    for k in states[0][1]["projection"]:
+        cells = [
+            f"{e['projection'][k]['weights_cosine']:.2f} "
+            f"({100 * e['projection'][k]['x_share']:.0f}% of dL/dx_e(0))"
+            for _, e in states
+        ]
+        lines.append(f"| projection on the top {k} | " + " | ".join(cells) + " |")
+    for est in states[0][1]["estimators"]:
+        cells = []
+        for _, e in states:
+            v = e["estimators"][est]
+            cells.append(f"{v[0]:.2f}" if len(v) == 1 else f"{min(v):.2f} to {max(v):.2f}")
+        lines.append(f"| k = 16, {est} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _into(doc: Path, name: str, block: str) -> None:
+    begin, end = f"<!-- {name}:begin -->", f"<!-- {name}:end -->"
+    text = doc.read_text()
+    if begin not in text or end not in text:
+        sys.exit(f"{doc} lacks the {begin} / {end} markers")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    doc.write_text(head + begin + "\n" + block + "\n" + end + tail)
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--cosines", type=Path, default=None, metavar="JSON")
     p.add_argument("--out", type=Path)
     p.add_argument("--only", choices=sorted({r[0] for r in RUNS}), default=None)
-    p.add_argument("--no-train", action="store_true", help="report the finished runs only")
+    p.add_argument(
+        "--no-train", action="store_true", help="report the finished runs (or cosines) only"
+    )
     p.add_argument("--docs", action="store_true", help="write the docs table, figure and data")
     args = p.parse_args(argv)
     if args.cosines is not None:
-        cosines(args.cosines)
+        data = json.loads(args.cosines.read_text()) if args.no_train else cosines(args.cosines)
+        print(cosine_markdown(data))
+        if args.docs:
+            _into(DOC, "subspace-cosines", cosine_markdown(data))
         return
     if args.out is None:
         p.error("--out is required (or --cosines)")
@@ -245,12 +280,7 @@ def main(argv=None) -> None:
     _figure(runs, fig)
     print(table)
     if args.docs:
-        text = DOC.read_text()
-        if BEGIN not in text or END not in text:
-            sys.exit(f"{DOC} lacks the {BEGIN} / {END} markers")
-        head, rest = text.split(BEGIN, 1)
-        _, tail = rest.split(END, 1)
-        DOC.write_text(head + BEGIN + "\n" + table + "\n" + END + tail)
+        _into(DOC, "subspace-learners", table)
         shutil.copyfile(fig, ROOT / "docs" / "figures" / "subspace_learners.png")
         shutil.copyfile(
             args.out / "subspace_learners.json", ROOT / "docs" / "data" / "subspace_learners.json"
