@@ -448,6 +448,21 @@ def _add_generalize(sub) -> None:
     )
     p.add_argument("--seed", type=_seed, default=None)
     _add_set(p, "prediction=idw, neighbours=4, jacobian=forward, grow=false")
+    p.add_argument(
+        "--no-figures", action="store_true", help="write results.json and reaches.pt only"
+    )
+    p.add_argument(
+        "--aot-plant",
+        action="store_true",
+        help="roll out with the plant compiled ahead of time for the batch of the targets "
+        "(built once, minutes; loaded in milliseconds later)",
+    )
+    p.add_argument(
+        "--fresh-sweep",
+        action="store_true",
+        help="roll the library's sweep out again instead of reading the one kept with the run "
+        "(CHECKPOINT/sweeps/), and keep nothing",
+    )
     p.add_argument("--out", required=True, metavar="DIR")
     _add_threads(p)
     _add_device(p, "the candidate rollouts")
@@ -498,8 +513,10 @@ def _run_generalize(args) -> None:
     device = _device(args)
     _set_threads(args.threads)
     result = generalize(
-        args.checkpoint, args.targets_file, args.out, settings, library=args.library, device=device
-    )
+        args.checkpoint, args.targets_file, args.out, settings, library=args.library,
+        figures=not args.no_figures, reuse_sweep=not args.fresh_sweep, device=device,
+        compile_plant="aot" if args.aot_plant else None,
+    )  # fmt: skip
     lib = f", library {result['library_size_after']} entries" if result["library_file"] else ""
     print(
         f"wrote {args.out}/results.json: {result['method']} from {result['init']}, "

@@ -29,6 +29,7 @@ beside the learned ones), ``loss_per_iteration.png`` and, with a library, ``libr
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import time
@@ -43,7 +44,7 @@ from ..training import Setup, load_trained
 from .gradient import SEARCH_METHODS, search_method
 from .latent import LatentSpace
 from .library import PREDICTIONS, SOURCES, InitialStateLibrary, build_library, run_fingerprint
-from .problem import JACOBIANS, LatentProblem
+from .problem import JACOBIANS, LatentProblem, outcome_in_batches
 from .search import NearestFarthest, initial_latent, mean_initialization, random_initialization
 
 __all__ = [
@@ -57,6 +58,8 @@ __all__ = [
     "parse_basis",
     "search_box",
     "open_library",
+    "sweep_cache_path",
+    "SWEEPS",
     "REACHES",
 ]
 
@@ -102,6 +105,10 @@ class SearchSettings:
             coordinates' spread per axis.
         lm_trials: damping multipliers the gradient search tries side by side per iteration
             (`GradientSearch.trials`; each costs 1 + rho rollouts per target and iteration).
+        jacobian_every: the gradient search takes a fresh Jacobian every this many iterations
+            and Broyden's update in between (`GradientSearch.jacobian_every`; 1: every one).
+        refresh_on_reject: the gradient search takes a fresh Jacobian after a rejected step
+            (`GradientSearch.refresh_on_reject`).
         grow: add every solved target to the library (and save it when a path is given).
     """
 
@@ -124,6 +131,8 @@ class SearchSettings:
     jacobian: str = "finite-difference"
     fd_step: float = 1e-2
     lm_trials: tuple[float, ...] = (1.0,)
+    jacobian_every: int = 1
+    refresh_on_reject: bool = False
     grow: bool = True
 
     def __post_init__(self) -> None:
@@ -138,6 +147,7 @@ class SearchSettings:
             ("seed", 0),
             ("sweep_axes", 1),
             ("neighbours", 1),
+            ("jacobian_every", 1),
         ):
             _check_int(name, getattr(self, name), low)
         if isinstance(self.sweep, bool) or not isinstance(self.sweep, int) or self.sweep < 1:
@@ -323,32 +333,102 @@ def load_run(checkpoint_dir, basis: str, latent_dim: int, device=None) -> _Run:
 
 
 def open_library(
-    run: _Run, settings: SearchSettings, path: str | Path | None, batch_rows: int | None = None
+    run: _Run,
+    settings: SearchSettings,
+    path: str | Path | None,
+    batch_rows: int | None = None,
+    cache: str | Path | None = None,
 ) -> tuple[InitialStateLibrary, int]:
     """The library of a search: loaded from ``path`` if it exists, else built (learned + sweep).
 
+    Args:
+        run, settings: the run and the search (its sweep settings).
+        path: a library file (`InitialStateLibrary.save`); loaded if it exists.
+        batch_rows: as for `reach_ends`.
+        cache: a file for the built library (learned entries and the sweep, nothing solved),
+            e.g. `sweep_cache_path`: read instead of rolling the sweep out again when it exists
+            and belongs to this run and latent space, written after a build otherwise (a file
+            that cannot be written is skipped). None: no cache.
+
     Returns:
-        (library, rollouts spent building it: 0 when loaded).
+        (library, rollouts spent on it: 0 when loaded from ``path``; the learned entries and the
+        sweep when built or read from ``cache``, whose reaches were once rolled out for it).
     """
     if path is not None and Path(path).exists():
         lib = InitialStateLibrary.load(path, run.latent, run.fingerprint)
-        if lib.basis != run.basis:
-            raise ValueError(
-                f"library file {str(path)!r} was built on the basis {','.join(lib.basis)}, "
-                f"this search uses {','.join(run.basis)}"
-            )
+        _check_basis(lib, run, path)
         return lib, 0
     rho, n = run.latent.rho, run.latent.n_states
     if rho > n - 1:
         raise ValueError(
             f"a library needs latent_dim <= {n - 1} (the learned states' spread), got {rho}"
         )
+    if cache is not None and Path(cache).is_file():
+        try:
+            lib = InitialStateLibrary.load(cache, run.latent, run.fingerprint)
+            _check_basis(lib, run, cache)
+        except ValueError:
+            lib = None  # a stale or damaged cache is rebuilt and overwritten
+        if lib is not None and lib.count("solved") == 0:
+            return lib, lib.size
     box = search_box(run.latent, 0.25 if settings.search_margin is None else settings.search_margin)
     lib = build_library(
         run.setup.reacher, run.latent, run.fingerprint, run.basis, settings.sweep, box,
         settings.sweep_kind, settings.sweep_axes, settings.seed, batch_rows,
     )  # fmt: skip
+    if cache is not None:
+        try:
+            lib.save(cache)
+        except OSError:
+            pass  # a read-only run directory: the sweep is rolled out again next time
     return lib, lib.size
+
+
+def _check_basis(lib: InitialStateLibrary, run: _Run, path) -> None:
+    if lib.basis != run.basis:
+        raise ValueError(
+            f"library file {str(path)!r} was built on the basis {','.join(lib.basis)}, "
+            f"this search uses {','.join(run.basis)}"
+        )
+
+
+SWEEPS = "sweeps"
+"""Folder of a run directory where `generalize` keeps its sweeps (`sweep_cache_path`)."""
+
+
+def sweep_cache_path(
+    checkpoint_dir: str | Path,
+    run: _Run,
+    settings: SearchSettings,
+    batch_rows: int | None = None,
+    plant: str = "eager",
+) -> Path:
+    """Where `generalize` keeps the sweep of a run: ``<run>/sweeps/<key>.pt``.
+
+    The key is a hash of everything the sweep's reaches depend on: the basis, rho, the sweep's
+    size, kind, axes, seed and box, the network's dtype and device, the rollout batch and the
+    number of torch threads (which changes the rounding of the matmuls) and how the plant runs
+    (``plant``: ``"eager"``, ``"inductor"`` or ``"aot"``). The file holds an
+    `InitialStateLibrary` with the run's fingerprint, checked when read.
+    """
+    ref = next(run.setup.reacher.exec_net.buffers())
+    key = {
+        "basis": list(run.basis),
+        "latent_dim": run.latent.rho,
+        "sweep": settings.sweep,
+        "sweep_kind": settings.sweep_kind,
+        "sweep_axes": settings.sweep_axes,
+        "seed": settings.seed,
+        "margin": 0.25 if settings.search_margin is None else float(settings.search_margin),
+        "dtype": str(ref.dtype),
+        "device": ref.device.type,
+        "batch_rows": batch_rows,
+        "plant": plant,
+        "threads": torch.get_num_threads(),
+        "exec": run.fingerprint["execution_network_sha256"],
+    }
+    digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+    return Path(checkpoint_dir) / SWEEPS / f"sweep-{digest}.pt"
 
 
 def _first_guess(run, settings, targets, library) -> torch.Tensor:
@@ -385,6 +465,8 @@ def _method(settings: SearchSettings):
             jacobian=settings.jacobian,
             fd_step=settings.fd_step,
             trials=tuple(settings.lm_trials),
+            jacobian_every=settings.jacobian_every,
+            refresh_on_reject=settings.refresh_on_reject,
         )
     return search_method("zero-shot")
 
@@ -469,7 +551,8 @@ def generalize(
     *,
     library: str | Path | None = None,
     figures: bool = True,
-    compile_plant: bool | None = None,
+    reuse_sweep: bool = True,
+    compile_plant: bool | str | None = None,
     batch_rows: int | None = None,
     device: str | torch.device | None = None,
     **changes,
@@ -486,7 +569,11 @@ def generalize(
             the run and the latent space), else built; grown by the solved targets and saved
             there (``settings.grow``). None: a library is built in memory when ``init`` is
             ``"library"`` and not kept.
-        figures: write the figures.
+        figures: write the figures (after ``results.json``).
+        reuse_sweep: keep the library's sweep with the run (`sweep_cache_path`: a file under
+            ``checkpoint_dir/sweeps/``) and read it instead of rolling it out again when the
+            same sweep was made before; the reported rollouts still count it. False: roll it
+            out every time and keep nothing.
         compile_plant: compile the plant for the search rollouts with the fastest measured
             options for one batch size (``plant.arm.fast_compile_options``); every rollout call
             then has ``batch_rows`` rows (``m * popsize`` if not given), padded where needed.
@@ -495,6 +582,9 @@ def generalize(
             gain from it (`search_gains_from_compiling`: the paper's 40 targets x 10 x 10 yes,
             the quick reproduction's no), run other searches eagerly. The choice depends only on
             the sizes, so a search gives the same numbers whatever the state of the cache.
+            ``"aot"``: the plant compiled ahead of time for ``batch_rows`` rows (``m`` if not
+            given; `aot_plant.aot_plant`): minutes to build once, tens of milliseconds to load
+            in a later process.
         batch_rows: roll out in calls of exactly this many rows (None: as they come).
         device: where the rollouts run (None: CPU); the latent space and the search stay on the
             CPU.
@@ -512,7 +602,8 @@ def generalize(
         ``mean_speed_profile_r2``, ``reach_summary``), ``trajectory`` (the task's trajectory
         costs, which the search minimizes with eq. (32), or None),
         ``mean_best_loss_per_iteration``, ``mean_error_mm_per_iteration``, ``wall_time_s`` (the
-        search with the library's sweep, without loading), ``sweep_time_s``, ``total_time_s``,
+        search with the library's sweep, without loading), ``sweep_time_s`` (building or reading
+        it), ``sweep_file`` and ``sweep_reused`` (`sweep_cache_path`), ``total_time_s``,
         ``rollouts`` (rollout-equivalents of the search), ``sweep_rollouts``,
         ``rollouts_per_target`` (search plus the sweep's share), ``loss_calls``,
         ``rollouts_per_call``, ``library_size`` (entries the first guesses came from, 0 without
@@ -540,14 +631,30 @@ def generalize(
         compile_plant = settings.method == "cmaes" and search_gains_from_compiling(
             m * settings.popsize, settings.iterations
         )
-    if compile_plant:
+    if compile_plant not in (True, False, "aot"):
+        raise ValueError(f"compile_plant must be None, True, False or 'aot', got {compile_plant!r}")
+    plant = "eager"
+    if compile_plant == "aot":
+        from .aot_plant import aot_plant
+
+        batch_rows = batch_rows or m
+        if aot_plant(setup.arm, setup.reacher.start_state(batch_rows)) is not None:
+            plant = "aot"
+    elif compile_plant:
         batch_rows = batch_rows or m * settings.popsize
         setup.arm.compile(**fast_compile_options(batch_rows))
+        plant = "inductor"
     t_load = time.perf_counter()
 
-    lib, sweep_rollouts = None, 0
+    lib, sweep_rollouts, cache, sweep_reused = None, 0, None, False
     if settings.uses_library or library is not None:
-        lib, sweep_rollouts = open_library(run, settings, library, batch_rows)
+        if reuse_sweep:
+            cache = sweep_cache_path(checkpoint_dir, run, settings, batch_rows, plant)
+        stamp = cache.stat().st_mtime_ns if cache is not None and cache.is_file() else None
+        lib, sweep_rollouts = open_library(run, settings, library, batch_rows, cache)
+        sweep_reused = (
+            stamp is not None and sweep_rollouts > 0 and cache.stat().st_mtime_ns == stamp
+        )  # read, not rebuilt (a stale cache is rewritten)
     sweep_time = time.perf_counter() - t_load
     found = search_targets(
         run, settings, targets, lib if settings.uses_library else None, batch_rows
@@ -598,6 +705,8 @@ def generalize(
         "library_file": None if library is None else str(Path(library)),
         "search_box": None if box is None else [box[0].tolist(), box[1].tolist()],
         "dtype": str(problem.dtype).removeprefix("torch."),
+        "plant": plant,
+        "batch_rows": batch_rows,
         "training_seed": run.config.seed,
         "n_targets": m,
         "targets": per_target,
@@ -613,13 +722,15 @@ def generalize(
         "load_time_s": t_load - t_start,
         "rollouts": float(search_rollouts.sum()),
         "sweep_rollouts": sweep_rollouts,
+        "sweep_file": None if cache is None else str(cache),
+        "sweep_reused": sweep_reused,
         "rollouts_per_target": float(search_rollouts.mean()) + sweep_rollouts / m,
         "loss_calls": len(problem.calls) - 1,
         "rollouts_per_call": problem.calls[0],
         "library_size": size_before if settings.uses_library else 0,
         "library_size_after": 0 if lib is None else lib.size,
         "library_sources": {} if lib is None else {s: lib.count(s) for s in SOURCES},
-        "latent": _latent_summary(run),
+        "latent": _latent_summary(run, batch_rows if plant != "eager" else None),
         **measures.metrics(),
         "final_speed_mps": per_reach["final_speed_mps"],
         "trajectory": None if setup.task.trajectory is None else encode(setup.task.trajectory),
@@ -636,10 +747,10 @@ def generalize(
         },
         out_dir / REACHES,
     )
-    if figures:
-        _write_figures(run, result, targets, out, out_dir, lib)
     out["total_time_s"] = time.perf_counter() - t_start
     (out_dir / RESULTS).write_text(json.dumps(out, indent=1))
+    if figures:  # after the results: a reader of results.json does not wait for matplotlib
+        _write_figures(run, result, reach, targets, out, out_dir, lib)
     return out
 
 
@@ -664,14 +775,20 @@ def _error_per_iteration(problem: LatentProblem, result) -> torch.Tensor:
     return out
 
 
-def _latent_summary(run: _Run) -> dict:
+def _latent_summary(run: _Run, batch_rows: int | None = None) -> dict:
     latent, states, setup = run.latent, run.states, run.setup
     reacher, dev = setup.reacher, setup.net.J_p.device
     latent_net = latent.to(states.dtype)
     with torch.no_grad():
-        learned_err = reacher.final_error_mm(states.to(dev), run.basis_targets.to(dev)).cpu()
         recon = latent_net.decode(latent_net.encode(states))
-        recon_err_mm = reacher.final_error_mm(recon.to(dev), run.basis_targets.to(dev)).cpu()
+        goal = run.basis_targets.to(dev)
+        if batch_rows is None:
+            learned_err = reacher.final_error_mm(states.to(dev), goal).cpu()
+            recon_err_mm = reacher.final_error_mm(recon.to(dev), goal).cpu()
+        else:  # one call of the compiled batch (padded), not two eager ones
+            both = torch.cat([states, recon]).to(dev)
+            err = outcome_in_batches(reacher, both, torch.cat([goal, goal]), batch_rows).error_mm
+            learned_err, recon_err_mm = err.cpu().chunk(2)
     recon_err = latent.reconstruction_error(states.to(torch.float64))
     spread = (states.to(torch.float64) - latent.mean).norm(dim=-1)
     evr = latent.explained_variance_ratio
@@ -690,7 +807,7 @@ def _latent_summary(run: _Run) -> dict:
     }
 
 
-def _write_figures(run, result, targets, out, out_dir, lib):
+def _write_figures(run, result, reach, targets, out, out_dir, lib):
     from ..plotting.generalization import (
         plot_latent_coordinates,
         plot_library_map,
@@ -699,11 +816,6 @@ def _write_figures(run, result, targets, out, out_dir, lib):
     from ..plotting.learning import plot_reaches
 
     setup = run.setup
-    dtype = run.states.dtype
-    latent_net = run.latent.to(dtype)
-    with torch.no_grad():
-        dev = setup.net.J_p.device
-        reach = setup.reacher.reach(latent_net.decode(result.w_best.to(dtype)).to(dev))
     start = setup.task.start_hand(dtype=torch.float64).cpu().numpy()
     m = targets.shape[0]
     labels = [str(i + 1) for i in range(m)] if m <= 12 else [""] * m

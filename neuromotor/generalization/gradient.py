@@ -6,6 +6,18 @@ uses too), all targets in one batch: each iteration is one call of
 `LatentProblem.residuals_and_jacobian`, which rolls out every target's trial point and its
 Jacobian together. `ZeroShot` reaches from the first guess with no search at all.
 
+Between Jacobians. With ``jacobian_every > 1`` (or ``refresh_on_reject``), an iteration without
+a fresh Jacobian rolls out only the trial point of each target (1 rollout instead of 1 + rho) and
+carries the Jacobian by Broyden's rank-one update (Broyden 1965; Madsen, Nielsen & Tingleff,
+*Methods for non-linear least squares problems*, 2004, Sec. 3.4): from the best point ``w_b``
+and a trial ``w_t = w_b + dw``,
+
+    J+ = J + ((r(w_t) - r(w_b)) - J dw) dw^T / (dw^T dw),
+
+the smallest change of J that satisfies the secant condition ``J+ dw = r(w_t) - r(w_b)``. It
+becomes the trial's Jacobian where the step is accepted and the best point's where it is not (the
+secant holds either way), so no rollout is wasted.
+
 Both return a `SearchResult` like `CMAESSearch`, with one "candidate" per target and iteration
 (the trial point), so the three methods are interchangeable (`SEARCH_METHODS`).
 """
@@ -17,7 +29,7 @@ from dataclasses import dataclass
 
 import torch
 
-from ..optim import LevenbergMarquardt, levenberg_marquardt
+from ..optim import LevenbergMarquardt, _step, levenberg_marquardt
 from .problem import JACOBIANS, LatentProblem
 from .search import CMAESSearch, SearchResult, _check_bounds, _check_points, _check_scale
 
@@ -50,6 +62,11 @@ class GradientSearch:
         jacobian: ``"finite-difference"`` or ``"forward"`` (`problem.JACOBIANS`).
         fd_step: finite-difference shift per axis, relative to the search scale (the learned
             coordinates' spread).
+        jacobian_every: a fresh Jacobian (``jacobian``) at every ``jacobian_every``-th iteration
+            (1: every iteration, plain Levenberg-Marquardt); in between, Broyden's update (see
+            the module docstring) and one rollout per target.
+        refresh_on_reject: with Broyden's update, a target whose last trial was rejected gets a
+            fresh Jacobian at its next trial (the update's model failed there).
     """
 
     iterations: int = 10
@@ -59,9 +76,23 @@ class GradientSearch:
     trials: tuple[float, ...] = (1.0,)
     jacobian: str = "finite-difference"
     fd_step: float = 1e-3
+    jacobian_every: int = 1
+    refresh_on_reject: bool = False
 
     def __post_init__(self) -> None:
         self._lm()  # validates
+        k = self.jacobian_every
+        if isinstance(k, bool) or not isinstance(k, int) or k < 1:
+            raise ValueError(f"jacobian_every must be an integer >= 1, got {k!r}")
+        if not isinstance(self.refresh_on_reject, bool):
+            raise ValueError(
+                f"refresh_on_reject must be True or False, got {self.refresh_on_reject!r}"
+            )
+        if self.uses_broyden and len(self.trials) > 1:
+            raise ValueError(
+                "Broyden's update (jacobian_every > 1 or refresh_on_reject) takes one trial per "
+                f"iteration, got trials={self.trials!r}"
+            )
         if self.jacobian not in JACOBIANS:
             raise ValueError(f"jacobian must be one of {JACOBIANS}, got {self.jacobian!r}")
         if not (
@@ -70,6 +101,11 @@ class GradientSearch:
             and math.isfinite(self.fd_step)
         ):
             raise ValueError(f"fd_step must be a number in (0, 1), got {self.fd_step!r}")
+
+    @property
+    def uses_broyden(self) -> bool:
+        """Whether some iterations carry the Jacobian by Broyden's update."""
+        return self.jacobian_every > 1 or self.refresh_on_reject
 
     def _lm(self) -> LevenbergMarquardt:
         return LevenbergMarquardt(
@@ -110,22 +146,70 @@ class GradientSearch:
         step = self.fd_step * stds
         upper = None if box is None else box[1]
 
-        def residuals(x):
-            index = torch.arange(m).repeat_interleave(x.shape[0] // m)
-            return problem.residuals_and_jacobian(x, index, self.jacobian, step, upper)
+        if self.uses_broyden:
+            x, loss, trial_x, trial_loss, damping = self._broyden(problem, mu0, step, box)
+        else:
 
-        res = levenberg_marquardt(residuals, mu0, self._lm(), bounds=box)
-        losses = (res.trial_loss * _MM2).unsqueeze(-1)  # (iterations, m, 1), m^2
+            def residuals(x):
+                index = torch.arange(m).repeat_interleave(x.shape[0] // m)
+                return problem.residuals_and_jacobian(x, index, self.jacobian, step, upper)
+
+            res = levenberg_marquardt(residuals, mu0, self._lm(), bounds=box)
+            x, loss, trial_x, trial_loss, damping = (
+                res.x, res.loss, res.trial_x, res.trial_loss, res.damping
+            )  # fmt: skip
         return SearchResult(
-            w_best=res.x,
-            loss_best=res.loss * _MM2,
-            mean_final=res.x.clone(),
-            sigma_final=res.damping,
+            w_best=x,
+            loss_best=loss * _MM2,
+            mean_final=x.clone(),
+            sigma_final=damping,
             mu0=mu0.clone(),
-            candidates=res.trial_x.unsqueeze(2),
-            losses=losses,
+            candidates=trial_x.unsqueeze(2),
+            losses=(trial_loss * _MM2).unsqueeze(-1),  # (iterations, m, 1), m^2
             evaluations=torch.full((m,), self.iterations, dtype=torch.int64),
         )
+
+    def _broyden(self, problem: LatentProblem, mu0, step, box):
+        """Levenberg-Marquardt (as `optim.levenberg_marquardt`) with Broyden's update between
+        fresh Jacobians; one batched rollout per iteration (trial points, then the shifted rows of
+        the targets that get a fresh Jacobian)."""
+        m, rho = mu0.shape
+        lo, hi = (None, None) if box is None else box
+        every = torch.arange(m)
+        x = mu0
+        r, J = problem.residuals_and_jacobian(x, every, self.jacobian, step, hi)
+        best_x, best_r, best_J = x.clone(), r, J
+        best_L = (r**2).sum(-1)
+        mu = torch.full((m,), float(self.damping), dtype=torch.float64)
+        trial_x, trial_L = [x.clone()], [best_L.clone()]
+        rejected = torch.zeros(m, dtype=torch.bool)
+        for it in range(1, self.iterations):
+            x = _step(best_x, best_r, best_J, mu, 0.0, lo, hi)
+            fresh = rejected.clone() if self.refresh_on_reject else torch.zeros(m, dtype=torch.bool)
+            if it % self.jacobian_every == 0:
+                fresh[:] = True
+            r, J_new = problem.residuals_and_some_jacobians(
+                x, every, fresh, self.jacobian, step, hi
+            )  # one rollout: every trial point and the shifted rows of the fresh ones
+            dx = x - best_x
+            dr = r - best_r
+            den = (dx**2).sum(-1).clamp_min(torch.finfo(dx.dtype).tiny)
+            secant = (dr - (best_J @ dx.unsqueeze(-1)).squeeze(-1))[:, :, None] * dx[:, None, :]
+            J_broyden = best_J + secant / den[:, None, None]  # Broyden's rank-one update
+            moved = (dx != 0).any(-1)
+            J_broyden = torch.where(moved[:, None, None], J_broyden, best_J)
+            L = (r**2).sum(-1)
+            accept = L < best_L
+            J_trial = torch.where(fresh[:, None, None], J_new, J_broyden)
+            best_J = torch.where(accept[:, None, None], J_trial, J_broyden)
+            best_x = torch.where(accept[:, None], x, best_x)
+            best_r = torch.where(accept[:, None], r, best_r)
+            best_L = torch.where(accept, L, best_L)
+            mu = torch.where(accept, mu / self.decrease, mu * self.increase)
+            rejected = ~accept
+            trial_x.append(x.clone())
+            trial_L.append(L.clone())
+        return best_x, best_L, torch.stack(trial_x), torch.stack(trial_L), mu
 
 
 @dataclass(frozen=True)

@@ -240,19 +240,61 @@ class LatentProblem:
         B, rho = W.shape
         if method == "forward":
             return self._forward_mode(W, idx)
+        return self.residuals_and_some_jacobians(
+            W, idx, torch.ones(B, dtype=torch.bool), method, step, upper
+        )
+
+    def residuals_and_some_jacobians(
+        self,
+        W: torch.Tensor,
+        target_index,
+        fresh: torch.Tensor,
+        method: str = "finite-difference",
+        step: torch.Tensor | float = 1e-3,
+        upper: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Residuals (B, 4) mm of every row and the Jacobian (B, 4, rho) of the rows ``fresh``.
+
+        With finite differences, one call: the B rows, then the rho shifted copies of the fresh
+        ones (``B + rho * fresh.sum()`` rollouts). The Jacobian of the other rows is 0.
+
+        Args:
+            W, target_index, method, step, upper: as for `residuals_and_jacobian`.
+            fresh: (B,) bool, the rows whose Jacobian is wanted.
+        """
+        if method not in JACOBIANS:
+            raise ValueError(f"jacobian must be one of {JACOBIANS}, got {method!r}")
+        W, idx = self._index(W, target_index)
+        W = W.to(torch.float64)
+        B, rho = W.shape
+        fresh = torch.as_tensor(fresh, dtype=torch.bool).reshape(-1).cpu()
+        if fresh.shape != (B,):
+            raise ValueError(
+                f"fresh must be a (B,) bool mask with B = {B}, got {tuple(fresh.shape)}"
+            )
+        sel = fresh.nonzero().squeeze(-1)
+        J = torch.zeros(B, 4, rho, dtype=torch.float64)
+        if method == "forward":
+            if bool(fresh.all()):
+                return self._forward_mode(W, idx)
+            r = self.residuals(W, idx)
+            if sel.numel():
+                J[sel] = self._forward_mode(W[sel], idx[sel])[1]
+            return r, J
         h = torch.as_tensor(step, dtype=torch.float64).expand(rho).clone()
         if not (torch.isfinite(h).all() and (h > 0).all()):
             raise ValueError(f"finite-difference step must be > 0, got {h.tolist()}")
-        H = torch.diag(h).expand(B, rho, rho).clone()  # (B, rho shifts, rho)
+        S = sel.numel()
+        H = torch.diag(h).expand(S, rho, rho).clone()  # (S, rho shifts, rho)
         if upper is not None:
-            over = (W[:, None, :] + H) > torch.as_tensor(upper, dtype=torch.float64)
+            over = (W[sel, None, :] + H) > torch.as_tensor(upper, dtype=torch.float64)
             H = torch.where(over, -H, H)
-        rows = torch.cat([W, (W[:, None, :] + H).reshape(B * rho, rho)])
-        rows_idx = torch.cat([idx, idx.repeat_interleave(rho)])
+        rows = torch.cat([W, (W[sel, None, :] + H).reshape(S * rho, rho)])
+        rows_idx = torch.cat([idx, idx[sel].repeat_interleave(rho)])
         r_all = self._residual_rows(self.outcome(rows, rows_idx), rows_idx)
         r0 = r_all[:B]
-        dr = r_all[B:].reshape(B, rho, -1) - r0[:, None, :]  # (B, rho, 4)
-        J = (dr / torch.diagonal(H, dim1=1, dim2=2)[:, :, None]).transpose(1, 2)
+        dr = r_all[B:].reshape(S, rho, r0.shape[-1]) - r0[sel, None, :]  # (S, rho, 4)
+        J[sel] = (dr / torch.diagonal(H, dim1=1, dim2=2)[:, :, None]).transpose(1, 2)
         return r0, J
 
     def _forward_mode(

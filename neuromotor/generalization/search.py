@@ -25,7 +25,6 @@ from collections.abc import Callable, Generator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
-import cma
 import numpy as np
 import torch
 
@@ -389,6 +388,8 @@ class CMAESSearch:
         }
         if box is not None:
             options_base["bounds"] = [box[0].tolist(), box[1].tolist()]
+        import cma  # here, not at the top: pycma imports scipy.stats (2 s), which only CMA-ES needs
+
         with _numpy_global_state_kept():
             strategies = [
                 cma.CMAEvolutionStrategy(
