@@ -9,6 +9,8 @@ run that ships with the package.
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -189,6 +191,41 @@ def test_the_library_grows_and_is_reused(checkpoint, targets_file, tmp_path):
     assert np.mean(start_b) < np.mean(start_a)
 
 
+def test_the_sweep_is_kept_with_the_run_and_reused(checkpoint, targets_file, tmp_path):
+    """The second search reads the sweep instead of rolling it out: the same numbers, the same
+    rollout count; another sweep gets another file; a damaged file is rebuilt."""
+    kw = {"figures": False, "sweep": 13, "iterations": 2, "seed": 5}
+    fresh = generalize(checkpoint, targets_file, tmp_path / "f", reuse_sweep=False, **kw)
+    assert fresh["sweep_file"] is None and fresh["sweep_reused"] is False
+    a = generalize(checkpoint, targets_file, tmp_path / "a", **kw)
+    b = generalize(checkpoint, targets_file, tmp_path / "b", **kw)
+    path = checkpoint / "sweeps"
+    assert a["sweep_file"] == b["sweep_file"] and a["sweep_file"].startswith(str(path))
+    assert (a["sweep_reused"], b["sweep_reused"]) == (False, True)
+    for r in (a, b):
+        assert r["mean_error_mm"] == fresh["mean_error_mm"]
+        assert r["sweep_rollouts"] == fresh["sweep_rollouts"] == 8 + 13
+        assert [t["w_star"] for t in r["targets"]] == [t["w_star"] for t in fresh["targets"]]
+    c = generalize(checkpoint, targets_file, tmp_path / "c", **{**kw, "sweep": 14})
+    assert c["sweep_file"] != a["sweep_file"] and c["sweep_reused"] is False
+    Path(a["sweep_file"]).write_bytes(b"not a library")
+    d = generalize(checkpoint, targets_file, tmp_path / "d", **kw)
+    assert d["sweep_reused"] is False and d["mean_error_mm"] == fresh["mean_error_mm"]
+    e = generalize(checkpoint, targets_file, tmp_path / "e", **kw)
+    assert e["sweep_reused"] is True
+
+
+def test_a_sweep_file_of_another_run_is_rebuilt(checkpoint, targets_file, tmp_path):
+    other = _train(tmp_path / "other", 5)
+    kw = {"figures": False, "sweep": 11, "iterations": 1}
+    a = generalize(checkpoint, targets_file, tmp_path / "a", **kw)
+    b = generalize(other, targets_file, tmp_path / "b", **kw)
+    shutil.copy(a["sweep_file"], b["sweep_file"])  # another run's reaches under b's name
+    c = generalize(other, targets_file, tmp_path / "c", **kw)
+    assert c["sweep_reused"] is False and c["mean_error_mm"] == b["mean_error_mm"]
+    assert generalize(other, targets_file, tmp_path / "d", **kw)["sweep_reused"] is True
+
+
 def test_a_library_of_another_run_or_space_is_refused(checkpoint, targets_file, tmp_path):
     lib = tmp_path / "lib.pt"
     generalize(checkpoint, targets_file, tmp_path / "a", library=lib, figures=False, **SMALL)
@@ -309,6 +346,14 @@ def test_cli_library_flags(checkpoint, targets_file, tmp_path, capsys):
     assert "library 20 entries" in capsys.readouterr().out
     assert _cli(checkpoint, targets_file, tmp_path / "b", *args) == 0
     assert json.loads((tmp_path / "b" / "results.json").read_text())["library_size"] == 20
+
+
+def test_cli_no_figures_writes_the_results_only(checkpoint, targets_file, tmp_path):
+    out = tmp_path / "out"
+    assert _cli(checkpoint, targets_file, out, "--iterations", "1", "--sweep", "9",
+                "--no-figures", "--fresh-sweep") == 0  # fmt: skip
+    assert sorted(p.name for p in out.iterdir()) == ["reaches.pt", "results.json"]
+    assert json.loads((out / "results.json").read_text())["sweep_file"] is None
 
 
 def test_cli_search_margin_none_searches_the_whole_space(checkpoint, targets_file, tmp_path):

@@ -15,6 +15,7 @@ from neuromotor.generalization import (
     ZeroShot,
     search_method,
 )
+from neuromotor.generalization.gradient import broyden_update
 from neuromotor.networks import ExecutionInit, ExecutionRNN
 from neuromotor.plant.arm import Arm
 from neuromotor.rollout import Reacher
@@ -233,6 +234,10 @@ def test_methods_are_chosen_by_name():
         ({"jacobian": "reverse"}, "jacobian"),
         ({"fd_step": 0.0}, "fd_step"),
         ({"damping": -1.0}, "damping"),
+        ({"jacobian_every": 0}, "jacobian_every"),
+        ({"jacobian_every": 2.0}, "jacobian_every"),
+        ({"refresh_on_reject": 1}, "refresh_on_reject"),
+        ({"jacobian_every": 3, "trials": (1.0, 0.1)}, "one trial"),
     ],
 )
 def test_bad_gradient_settings_raise(kwargs, match):
@@ -287,3 +292,61 @@ def _searches_together(reacher, latent, targets):
         torch.testing.assert_close(a.losses[0], t.losses[0], rtol=4e-6, atol=0)
         torch.testing.assert_close(a.loss_best, t.loss_best, rtol=4e-6, atol=0)
         assert job.problem.calls == [job.search.popsize * 3] * job.search.iterations
+
+
+def test_broyden_update_meets_the_secant_and_changes_nothing_across_the_step():
+    g = torch.Generator().manual_seed(0)
+    J = torch.randn(5, 4, 3, generator=g, dtype=torch.float64)
+    dx = torch.randn(5, 3, generator=g, dtype=torch.float64)
+    dr = torch.randn(5, 4, generator=g, dtype=torch.float64)
+    dx[4] = 0.0  # no step: no update
+    J1 = broyden_update(J, dx, dr)
+    secant = (J1[:4] @ dx[:4, :, None]).squeeze(-1)
+    torch.testing.assert_close(secant, dr[:4], rtol=1e-12, atol=1e-12)
+    v = torch.linalg.cross(dx[:4], torch.randn(4, 3, generator=g, dtype=torch.float64))
+    torch.testing.assert_close(J1[:4] @ v[..., None], J[:4] @ v[..., None], rtol=0, atol=1e-12)
+    assert torch.equal(J1[4], J[4])
+
+
+def test_some_jacobians_are_the_full_ones_of_their_rows_in_one_call(reacher, latent, targets):
+    W = torch.tensor([[0.2, 0.1], [-0.3, 0.5], [0.0, -0.4]], dtype=torch.float64)
+    idx = torch.arange(3)
+    full = LatentProblem(reacher, latent, targets)
+    r_all, J_all = full.residuals_and_jacobian(W, idx, "finite-difference", 1e-2)
+    part = LatentProblem(reacher, latent, targets)
+    fresh = torch.tensor([True, False, True])
+    r, J = part.residuals_and_some_jacobians(W, idx, fresh, "finite-difference", 1e-2)
+    assert part.calls == [3 + 2 * 2]  # every row, then the shifts of the two fresh ones
+    torch.testing.assert_close(part.rollouts, torch.tensor([3.0, 1.0, 3.0], dtype=torch.float64))
+    torch.testing.assert_close(r, r_all, rtol=0, atol=0)  # the same rows, the same batch size
+    # the shifted rows ran in a batch of 7, not 9: float32 rounding, measured 3.1e-5 relative
+    torch.testing.assert_close(J[fresh], J_all[fresh], rtol=1e-4, atol=0)
+    assert not J[1].any()
+    with pytest.raises(ValueError, match="fresh"):
+        part.residuals_and_some_jacobians(W, idx, torch.tensor([True, False]))
+
+
+def test_broyden_search_costs_one_rollout_per_iteration_between_jacobians(reacher, latent, targets):
+    prob = LatentProblem(reacher, latent, targets)
+    mu0 = torch.zeros(3, 2, dtype=torch.float64)
+    res = GradientSearch(iterations=6, jacobian_every=3).run(prob, mu0)
+    # iterations 0 and 3 take finite differences (1 + rho rows per target), the others 1 row
+    assert prob.calls == [9, 3, 3, 9, 3, 3]
+    torch.testing.assert_close(prob.rollouts, torch.full((3,), 10.0, dtype=torch.float64))
+    best = res.losses[:, :, 0].cummin(dim=0).values[-1]
+    torch.testing.assert_close(res.loss_best, best, rtol=0, atol=0)  # the best trial is kept
+    assert bool((res.loss_best < 0.5 * res.losses[0, :, 0]).all())
+    o = prob.outcome(res.w_best, torch.arange(3))
+    torch.testing.assert_close(o.loss, res.loss_best, rtol=2e-5, atol=0)
+
+
+def test_broyden_search_refreshes_a_rejected_target_only(reacher, latent, targets):
+    prob = LatentProblem(reacher, latent, targets)
+    mu0 = torch.zeros(3, 2, dtype=torch.float64)
+    res = GradientSearch(iterations=8, jacobian_every=100, refresh_on_reject=True).run(prob, mu0)
+    L = res.losses[:, :, 0]
+    rejected = L[1:] >= L.cummin(dim=0).values[:-1]  # (7, 3) the trials that did not improve
+    # after a rejection at iteration i, that target's next trial takes rho = 2 shifted rows
+    expected = [9, 3] + [3 + 2 * int(rejected[i - 2].sum()) for i in range(2, 8)]
+    assert prob.calls == expected
+    assert int(rejected[:-1].sum()) > 0  # the test sees a refresh (measured: 6 of 18)

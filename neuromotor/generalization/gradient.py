@@ -33,7 +33,7 @@ from ..optim import LevenbergMarquardt, _step, levenberg_marquardt
 from .problem import JACOBIANS, LatentProblem
 from .search import CMAESSearch, SearchResult, _check_bounds, _check_points, _check_scale
 
-__all__ = ["GradientSearch", "ZeroShot", "SEARCH_METHODS", "search_method"]
+__all__ = ["GradientSearch", "ZeroShot", "SEARCH_METHODS", "broyden_update", "search_method"]
 
 _MM2 = 1e-6  # mm^2 -> m^2
 
@@ -191,13 +191,7 @@ class GradientSearch:
             r, J_new = problem.residuals_and_some_jacobians(
                 x, every, fresh, self.jacobian, step, hi
             )  # one rollout: every trial point and the shifted rows of the fresh ones
-            dx = x - best_x
-            dr = r - best_r
-            den = (dx**2).sum(-1).clamp_min(torch.finfo(dx.dtype).tiny)
-            secant = (dr - (best_J @ dx.unsqueeze(-1)).squeeze(-1))[:, :, None] * dx[:, None, :]
-            J_broyden = best_J + secant / den[:, None, None]  # Broyden's rank-one update
-            moved = (dx != 0).any(-1)
-            J_broyden = torch.where(moved[:, None, None], J_broyden, best_J)
+            J_broyden = broyden_update(best_J, x - best_x, r - best_r)
             L = (r**2).sum(-1)
             accept = L < best_L
             J_trial = torch.where(fresh[:, None, None], J_new, J_broyden)
@@ -210,6 +204,26 @@ class GradientSearch:
             trial_x.append(x.clone())
             trial_L.append(L.clone())
         return best_x, best_L, torch.stack(trial_x), torch.stack(trial_L), mu
+
+
+def broyden_update(J: torch.Tensor, dx: torch.Tensor, dr: torch.Tensor) -> torch.Tensor:
+    """Broyden's rank-one update of Jacobians from a step and the change of the residuals.
+
+    ``J+ = J + (dr - J dx) dx^T / (dx^T dx)``: the smallest change of J (in the Frobenius norm)
+    with ``J+ dx = dr`` (the secant condition); ``J+ v = J v`` for every v orthogonal to dx.
+
+    Args:
+        J: (B, R, P) Jacobians; dx: (B, P) steps; dr: (B, R) changes of the residuals.
+
+    Returns:
+        (B, R, P) the updated Jacobians (unchanged where dx = 0).
+    """
+    den = (dx**2).sum(-1)
+    miss = dr - (J @ dx.unsqueeze(-1)).squeeze(-1)  # (B, R)
+    upd = (
+        miss[:, :, None] * dx[:, None, :] / den.clamp_min(torch.finfo(dx.dtype).tiny)[:, None, None]
+    )
+    return torch.where((den > 0)[:, None, None], J + upd, J)
 
 
 @dataclass(frozen=True)
