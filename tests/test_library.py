@@ -304,3 +304,48 @@ def test_local_keeps_the_fold_of_the_best_entry():
     assert lib.spacing() > 0
     with pytest.raises(ValueError, match="local"):
         lib.predict(target, "affine", local=0.0)
+
+
+# --------------------------------------------------------------------------- the fold prediction
+A2 = torch.tensor([[0.008, -0.005], [0.006, 0.009]], dtype=torch.float64)  # another fold's map
+P2 = torch.tensor([0.31, 0.09], dtype=torch.float64)
+
+
+def _two_fold_library(n_solved: int = 60):
+    """Sweep entries on the plane w_2 = 0 (endpoints on one affine map, moving at 3 cm/s) and
+    solved entries off it (w_2 = 1.5, another affine map, at rest) that end in the same place."""
+    lat = _latent(rho=3)
+    g = torch.Generator().manual_seed(2)
+    w = torch.zeros(300, 3, dtype=torch.float64)
+    w[:, :2] = 4 * torch.rand(300, 2, generator=g, dtype=torch.float64) - 2
+    lib = InitialStateLibrary.empty(lat, FP, "ABCDEFGH", G1, G2)
+    lib = lib.extend(w, P0 + w[:, :2] @ A.T, torch.full((300, 2), 0.03 / 2**0.5), "sweep")
+    ws = torch.full((n_solved, 3), 1.5, dtype=torch.float64)
+    ws[:, :2] = 2 * torch.rand(n_solved, 2, generator=g, dtype=torch.float64) - 1
+    return lib.extend(ws, P2 + ws[:, :2] @ A2.T, torch.zeros(n_solved, 2), "solved"), ws
+
+
+def test_fold_is_the_affine_fit_without_solved_entries():
+    lib, _ = _two_fold_library(0)
+    targets = P0 + torch.tensor([[0.3, -0.7], [1.1, 0.4]], dtype=torch.float64) @ A.T
+    a = lib.predict(targets, "affine", k=4, local=2.0)
+    f = lib.predict(targets, "fold", k=4, local=2.0)
+    assert torch.equal(a.neighbours, f.neighbours)
+    torch.testing.assert_close(f.mu0, a.mu0, rtol=0, atol=1e-12)
+
+
+def test_fold_predicts_from_the_solved_entries_of_one_fold_near_the_target():
+    lib, ws = _two_fold_library()
+    w_true = torch.tensor([[0.2, -0.3, 1.5], [-0.4, 0.5, 1.5]], dtype=torch.float64)
+    near = P2 + w_true[:, :2] @ A2.T  # inside the solved entries' endpoints
+    far = near + torch.tensor([0.05, 0.0], dtype=torch.float64)  # 5 cm from every solved one
+    assert float(torch.cdist(far, lib.hand_pos_m[lib.source == 2]).min()) > 0.01
+    f = lib.predict(torch.cat([near, far]), "fold", k=4, local=2.0)
+    torch.testing.assert_close(f.mu0[:2], w_true, rtol=0, atol=1e-10)  # an exact affine fold
+    assert bool((lib.source[f.neighbours[:2]] == 2).all())
+    sweep_only = lib._subset(lib.source != 2).predict(far, "affine", k=4, local=2.0)
+    # no solved entry near: the sweep's fit
+    torch.testing.assert_close(f.mu0[2:], sweep_only.mu0, rtol=0, atol=1e-12)
+    # the plain fit ranks the solved entries first (at rest) and mixes in sweep entries
+    mixed = lib.predict(near, "affine", k=8, local=None).mu0
+    assert float((mixed - w_true).norm(dim=-1).min()) > 0.1

@@ -24,6 +24,11 @@ the k best are combined:
   ``r(w) ~ c + A (w - w_c)``, minimized in the least-squares sense (one Gauss-Newton step on the
   library's data, within the span of the neighbours).
 
+- ``"fold"``: ``"affine"`` over the learned and sweep entries, replaced where the library has
+  solved entries near the target by the same fit over solved entries alone (see `predict`):
+  solved entries lie off the sweep's plane (they use every latent axis), so a fit that mixes
+  them with sweep entries averages two folds of the map from latent coordinates to endpoints.
+
 A fit whose weighted design matrix is ill-conditioned (entries on a line, too few entries) falls
 back to ``"idw"`` for that target; `Prediction.fallback` says where.
 
@@ -57,12 +62,14 @@ __all__ = [
 SOURCES = ("learned", "sweep", "solved")
 """Where an entry came from (``InitialStateLibrary.source`` holds the index)."""
 
-PREDICTIONS = ("idw", "affine", "linear-model")
+PREDICTIONS = ("idw", "affine", "linear-model", "fold")
 """Ways to predict mu^0 from the library's entries."""
 
 _FORMAT = "neuromotor.initial_state_library"
 _VERSION = 1
 _COND_MAX = 1e6  # largest condition number of a weighted fit before the idw fallback
+_FOLD_RADIUS_M = 0.01  # "fold": solved entries are used for targets within 10 mm of one
+_FOLD_LOCAL = 3.0  # "fold": solved neighbours within 3 solved spacings of the best solved one
 
 
 def run_fingerprint(exec_net, training_seed: int) -> dict:
@@ -320,6 +327,8 @@ class InitialStateLibrary:
         if targets.ndim != 2 or targets.shape[1] != 2 or targets.shape[0] == 0:
             raise ValueError(f"targets must have shape (m, 2), got {tuple(targets.shape)}")
         k = min(k, self.size)
+        if method == "fold":
+            return self._fold(targets, k, local)
         s = self.scores(targets)
         if local is not None and self.spacing() > 0:
             K = min(4 * k, self.size)
@@ -353,6 +362,63 @@ class InitialStateLibrary:
         ok = ok & torch.isfinite(mu0).all(-1)
         mu0 = torch.where(ok[:, None], mu0, idw)
         return Prediction(mu0, nb, ~ok)
+
+    def _subset(self, mask: torch.Tensor) -> InitialStateLibrary:
+        return InitialStateLibrary(
+            latent=self.latent,
+            w=self.w[mask],
+            hand_pos_m=self.hand_pos_m[mask],
+            hand_vel_mps=self.hand_vel_mps[mask],
+            source=self.source[mask],
+            fingerprint=self.fingerprint,
+            basis=self.basis,
+            gamma1=self.gamma1,
+            gamma2_s2=self.gamma2_s2,
+        )
+
+    def _fold(self, targets: torch.Tensor, k: int, local: float | None) -> Prediction:
+        """The ``"fold"`` prediction: the sweep's fit, or the solved entries' fit near them.
+
+        1. ``"affine"`` over the learned and sweep entries (``local`` sweep spacings).
+        2. Where the best solved entry by eq. (32) ends within 10 mm of the target, the same
+           weighted affine fit over the k best solved entries that lie within 3 *solved*
+           spacings (the median distance between solved entries in the scaled latent space)
+           of it, if at least 3 pass and the fit is well conditioned.
+        """
+        solved = self.source == SOURCES.index("solved")
+        idx_base = (~solved).nonzero().squeeze(-1)
+        if idx_base.numel() == 0:
+            raise ValueError("the 'fold' prediction needs learned or sweep entries")
+        base = self._subset(~solved).predict(targets, "affine", min(k, idx_base.numel()), local)
+        mu0, nb, fallback = base.mu0, idx_base[base.neighbours], base.fallback
+        idx_solved = solved.nonzero().squeeze(-1)
+        if idx_solved.numel() < 3:
+            return Prediction(mu0, nb, fallback)
+        S = self._subset(solved)
+        W = S._scaled(S.w)
+        d = torch.cdist(W, W)
+        d.fill_diagonal_(math.inf)
+        spacing = float(d.min(dim=1).values.median())
+        kk = min(k, S.size)
+        s = S.scores(targets)
+        K = min(4 * kk, S.size)
+        s_K, nb_K = torch.topk(s, K, dim=1, largest=False)
+        z = S._scaled(S.w[nb_K])  # (m, K, rho)
+        s_K = torch.where((z - z[:, :1]).norm(dim=-1) > _FOLD_LOCAL * spacing, math.inf, s_K)
+        s_k, order = torch.topk(s_K, kk, dim=1, largest=False)
+        nb_s = nb_K.gather(1, order)
+        valid = torch.isfinite(s_k)
+        s_k = torch.where(valid, s_k, s_k[:, :1])
+        weight = torch.where(valid, 1.0 / s_k.clamp_min(1e-18), 0.0)  # by eq. (32): residual
+        weight = weight / weight.max(dim=1, keepdim=True).values
+        X = torch.cat([torch.ones_like(s_k)[..., None], S.hand_pos_m[nb_s] - targets[:, None]], -1)
+        coef, ok = _weighted_lstsq(X, S.w[nb_s], weight)
+        near = (S.hand_pos_m[nb_s[:, 0]] - targets).norm(dim=-1) < _FOLD_RADIUS_M
+        use = ok & near & (valid.sum(1) >= 3) & torch.isfinite(coef[:, 0]).all(-1)
+        mu0 = torch.where(use[:, None], coef[:, 0], mu0)
+        if kk == nb.shape[1]:
+            nb = torch.where(use[:, None], idx_solved[nb_s], nb)
+        return Prediction(mu0, nb, fallback & ~use)
 
     def _residuals(self, pos: torch.Tensor, vel: torch.Tensor, targets: torch.Tensor):
         return torch.cat(
