@@ -68,13 +68,20 @@ def main(argv=None) -> dict:
         "--methods",
         nargs="+",
         default=["gradient:4", "gradient:2", "cmaes:2", "paper:2"],
-        help="METHOD:RHO entries; METHOD is gradient, cmaes (library start), zero-shot or paper",
+        help="METHOD:RHO entries; METHOD is gradient, broyden (the gradient search with Broyden's "
+        "update between Jacobians, refreshed after a rejected step), cmaes (library start), "
+        "zero-shot or paper",
     )
     ap.add_argument("--rhos", type=int, nargs="+", default=[2, 4, 7], help="rho of the Jacobians")
     ap.add_argument(
         "--compile",
         action="store_true",
         help="compile the plant with fast_compile_options for --batch-rows rows (default 400)",
+    )
+    ap.add_argument(
+        "--aot",
+        action="store_true",
+        help="the plant compiled ahead of time (aot_plant) for --batch-rows rows (default 40)",
     )
     ap.add_argument("--batch-rows", type=int, default=None, help="fixed rows per rollout call")
     ap.add_argument("--skip-forward", action="store_true", help="skip the forward-mode timing")
@@ -91,7 +98,7 @@ def main(argv=None) -> dict:
         "torch": torch.__version__,
         "torch_threads": torch.get_num_threads(),
         "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS"),
-        "compiled_plant": args.compile,
+        "compiled_plant": "aot" if args.aot else args.compile,
         "batch_rows": args.batch_rows,
     }
     print(" ".join(f"{k}={v}" for k, v in info.items()), flush=True)
@@ -100,6 +107,12 @@ def main(argv=None) -> dict:
         args.batch_rows = args.batch_rows or 400
         info["batch_rows"] = args.batch_rows
         run7.setup.arm.compile(**fast_compile_options(args.batch_rows))
+    if args.aot:  # one package for the 40 targets (built once: minutes)
+        from neuromotor.generalization.aot_plant import aot_plant
+
+        args.batch_rows = args.batch_rows or 40
+        info["batch_rows"] = args.batch_rows
+        aot_plant(run7.setup.arm, run7.setup.reacher.start_state(args.batch_rows))
     targets = _targets(run7.setup.task)
     states = run7.states.to(torch.float64)
     out: dict = {"info": info, "checkpoint": str(ckpt), "search": {}, "jacobian": {}}
@@ -110,6 +123,8 @@ def main(argv=None) -> dict:
         run = dataclasses.replace(run7, latent=LatentSpace.fit(states, rho))
         if name == "paper":
             settings = SearchSettings.paper()
+        elif name == "broyden":
+            settings = SearchSettings(latent_dim=rho, jacobian_every=100, refresh_on_reject=True)
         else:
             settings = SearchSettings(method=name, latent_dim=rho)
         _search_once(run, settings, targets, args.batch_rows)  # warm-up

@@ -603,7 +603,9 @@ def generalize(
         costs, which the search minimizes with eq. (32), or None),
         ``mean_best_loss_per_iteration``, ``mean_error_mm_per_iteration``, ``wall_time_s`` (the
         search with the library's sweep, without loading), ``sweep_time_s`` (building or reading
-        it), ``sweep_file`` and ``sweep_reused`` (`sweep_cache_path`), ``total_time_s``,
+        it), ``cpu_time_s`` (the process's CPU time over the same span and the reaches from ``w*``:
+        on one thread, what ``wall_time_s`` would be on an idle machine), ``sweep_file`` and
+        ``sweep_reused`` (`sweep_cache_path`), ``total_time_s``,
         ``rollouts`` (rollout-equivalents of the search), ``sweep_rollouts``,
         ``rollouts_per_target`` (search plus the sweep's share), ``loss_calls``,
         ``rollouts_per_call``, ``library_size`` (entries the first guesses came from, 0 without
@@ -644,7 +646,7 @@ def generalize(
         batch_rows = batch_rows or m * settings.popsize
         setup.arm.compile(**fast_compile_options(batch_rows))
         plant = "inductor"
-    t_load = time.perf_counter()
+    t_load, cpu_load = time.perf_counter(), time.process_time()
 
     lib, sweep_rollouts, cache, sweep_reused = None, 0, None, False
     if settings.uses_library or library is not None:
@@ -660,6 +662,7 @@ def generalize(
         run, settings, targets, lib if settings.uses_library else None, batch_rows
     )
     wall = sweep_time + found["search_time_s"]
+    cpu = time.process_time() - cpu_load
     result, best, problem = found["result"], found["outcome"], found["problem"]
     size_before = 0 if lib is None else lib.size
     if lib is not None and settings.grow:
@@ -718,6 +721,7 @@ def generalize(
         "mean_best_loss_per_iteration": best_so_far.mean(dim=1).tolist(),
         "mean_error_mm_per_iteration": errors_per_it.mean(dim=1).tolist(),
         "wall_time_s": wall,
+        "cpu_time_s": cpu,
         "sweep_time_s": sweep_time,
         "load_time_s": t_load - t_start,
         "rollouts": float(search_rollouts.sum()),
