@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -464,7 +465,7 @@ class InitialStateLibrary:
             "hand_vel_mps": self.hand_vel_mps,
             "source": self.source,
         }
-        tmp = path.with_name(path.name + ".tmp")
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")  # processes may share a path
         torch.save(data, tmp)
         tmp.replace(path)
         return path
