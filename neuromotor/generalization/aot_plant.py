@@ -27,6 +27,7 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+import sys
 import warnings
 from pathlib import Path
 
@@ -112,6 +113,11 @@ def aot_plant(
         if not path.is_file():
             if not build:
                 return None
+            print(
+                f"compiling the plant ahead of time for {B} rows into {path} (once: minutes)",
+                file=sys.stderr,
+                flush=True,
+            )
             use_persistent_cache()
             u = torch.rand(chunk_steps, arm.n_muscles, B, dtype=dtype, device=start.q.device)
             with torch.no_grad():
