@@ -347,3 +347,17 @@ def test_bad_bounds_raise(bounds, message):
         CMAESSearch(iterations=2).run(
             lambda W, idx: (W**2).sum(dim=1), torch.zeros(2, 2, dtype=torch.float64), bounds=bounds
         )
+
+
+def test_the_gradient_search_imports_neither_pycma_nor_scipy():
+    """pycma imports scipy.stats (2 s): only a CMA-ES search may pay for it."""
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, neuromotor.cli, neuromotor.generalization.experiment, "
+        "neuromotor.analysis.reach\n"
+        "print(sorted(m for m in ('cma', 'scipy.stats', 'scipy.linalg') if m in sys.modules))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
