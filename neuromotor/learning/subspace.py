@@ -50,7 +50,6 @@ nor in space. docs/learning.md sets the equations beside eqs. (12)-(17).
 from __future__ import annotations
 
 import copy
-import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -72,9 +71,11 @@ BASES = ("gramian", "random", "identity")
 """Where the k directions of the subspace come from."""
 
 
-STEP = dataclasses.replace(DEFAULT_STEP, lr=3e-2)
-"""The default step: node perturbation's default step (``DEFAULT_STEP``) at three times the size
-(3e-2 for ``B_p`` and ``b_p``, 3e-3 for ``J_p``), as the prototype of this rule used."""
+STEP = DEFAULT_STEP
+"""The default step: node perturbation's (``DEFAULT_STEP``: Adam at 1e-2 for ``B_p`` and ``b_p``,
+1e-3 for ``J_p``, error-scaled, the divergence guard). Three times that step, as the prototype of
+this rule used, let ``|x_e(0)|`` grow from 5 to about 60 and stalled three seeds of five at
+77-119 mm after 60 000 episodes (docs/learning.md)."""
 
 
 def _positive(name: str, v) -> float:
