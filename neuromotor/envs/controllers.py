@@ -1,0 +1,145 @@
+"""Feedback controllers for the envs, trained by backpropagation through the env.
+
+``GRUPolicy``: a GRU over the observations with a sigmoid readout to the 9 excitations (the
+policy MotorNet's tutorials train). ``train_policy`` runs episodes of a batched ``ArmEnv``,
+sums the task's costs over the episode and takes an Adam step on their mean: BPTT through the
+controller, the delay lines and the plant.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+__all__ = ["GRUPolicy", "PolicyTrainingConfig", "rollout_policy", "train_policy"]
+
+
+class GRUPolicy(nn.Module):
+    """A one-layer GRU policy: ``h_k = GRU(o_k, h_{k-1})``, ``u_k = sigmoid(W h_k + b)``.
+
+    Args:
+        observation_size: entries of an observation (``env.observation_size``).
+        action_size: excitations (9).
+        hidden_size: GRU units (64).
+        action_bias: initial readout bias, so that the first excitations are
+            ``sigmoid(action_bias)`` (-3: about 0.05, near rest).
+    """
+
+    def __init__(
+        self,
+        observation_size: int,
+        action_size: int = 9,
+        hidden_size: int = 64,
+        action_bias: float = -3.0,
+    ) -> None:
+        super().__init__()
+        for name, v in (
+            ("observation_size", observation_size),
+            ("action_size", action_size),
+            ("hidden_size", hidden_size),
+        ):
+            if isinstance(v, bool) or int(v) != v or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        self.hidden_size = int(hidden_size)
+        self.cell = nn.GRUCell(int(observation_size), self.hidden_size)
+        self.readout = nn.Linear(self.hidden_size, int(action_size))
+        with torch.no_grad():
+            self.readout.weight.mul_(0.1)
+            self.readout.bias.fill_(float(action_bias))
+
+    def initial_state(self, batch: int, like: torch.Tensor) -> torch.Tensor:
+        """(batch, hidden_size) zeros."""
+        return torch.zeros(batch, self.hidden_size, dtype=like.dtype, device=like.device)
+
+    def forward(self, obs: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(excitations (batch, 9) in (0, 1), next hidden state) from obs (batch, n)."""
+        h = self.cell(obs, h)
+        return torch.sigmoid(self.readout(h)), h
+
+
+@dataclass(frozen=True)
+class PolicyTrainingConfig:
+    """Settings of ``train_policy``.
+
+    Attributes:
+        iterations: Adam steps (200).
+        batch_size: episodes per step (32).
+        lr: Adam's learning rate (3e-3).
+        grad_clip: gradient-norm clip (1.0).
+        seed: seeds the env's trials and noise (0).
+    """
+
+    iterations: int = 200
+    batch_size: int = 32
+    lr: float = 3e-3
+    grad_clip: float = 1.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("iterations", "batch_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or int(v) != v or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        for name in ("lr", "grad_clip"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be positive and finite, got {v!r}")
+
+
+def rollout_policy(env, policy, batch_size: int, seed=None, options=None):
+    """Run one batch of episodes of ``policy`` in ``env`` (with gradients).
+
+    Returns:
+        (total cost (batch,), hand positions (n_steps + 1, batch, 2) m, excitations
+        (n_steps, batch, 9)).
+    """
+    obs, info = env.reset(seed=seed, options={"batch_size": batch_size, **(options or {})})
+    h = policy.initial_state(batch_size, obs)
+    total = torch.zeros(batch_size, dtype=obs.dtype, device=obs.device)
+    hands, us = [info["hand"]], []
+    for _ in range(env.n_steps):
+        u, h = policy(obs, h)
+        obs, cost, _, _, step_info = env.step(u)
+        total = total + cost
+        hands.append(step_info["hand"])
+        us.append(u)
+    return total, torch.stack(hands), torch.stack(us)
+
+
+def train_policy(env, policy, config: PolicyTrainingConfig | None = None, progress: bool = True):
+    """Train ``policy`` by BPTT through ``env``: Adam on the mean episode cost.
+
+    Args:
+        env: a batched ``ArmEnv``.
+        policy: e.g. ``GRUPolicy(env.observation_size)``.
+        config: the settings.
+        progress: show a tqdm progress bar with the cost.
+
+    Returns:
+        dict with ``cost`` (per iteration), ``seconds`` (wall-clock) and ``threads``.
+    """
+    from tqdm.auto import tqdm
+
+    cfg = PolicyTrainingConfig() if config is None else config
+    opt = torch.optim.Adam(policy.parameters(), lr=cfg.lr)
+    history = []
+    t0 = time.perf_counter()
+    bar = tqdm(range(cfg.iterations), disable=not progress, desc="BPTT through the env")
+    for it in bar:
+        total, _, _ = rollout_policy(env, policy, cfg.batch_size, seed=cfg.seed + it)
+        loss = total.mean()
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
+        opt.step()
+        history.append(float(loss))
+        bar.set_postfix(cost=f"{history[-1]:.3g}")
+    return {
+        "cost": history,
+        "seconds": time.perf_counter() - t0,
+        "threads": torch.get_num_threads(),
+    }

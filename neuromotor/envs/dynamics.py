@@ -1,0 +1,182 @@
+"""The arm's step under external joint torques, eager or compiled: the physics of the envs.
+
+The plant's ``Arm`` steps under muscle excitations alone. An environment also pushes on the arm
+(a force field at the hand, a step load), so its step adds an external joint torque ``tau_ext``
+to the muscles' ``R^T F`` before the skeleton's eq. (6):
+
+    M(q) qdd + C(q, qd) qd + G(q) = R(q)^T F + tau_passive + tau_ext.
+
+:func:`forced_derivative` is ``Arm._derivative`` with that one term added; it calls the arm's
+own geometry, muscle, tendon and skeleton code (both layouts, as ``Arm._step`` does) and its
+integrator object, and with ``tau_ext = 0`` it equals ``Arm.step`` bit for bit (tested).
+:class:`ForcedStepper` advances ``n`` plant steps of ``arm.dt`` under one action and one
+``tau_ext`` held over them (a zero-order hold), eagerly or through one ``torch.compile``'d chunk
+(the fast path of the plant, ``Arm.compile``, with the same guard filter and kernel cache).
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+
+from ..plant import _batch_last
+from ..plant.arm import Arm, ArmState, _input_guards_only
+from ..plant.compile_cache import use_persistent_cache
+
+__all__ = ["forced_derivative", "forced_step", "ForcedStepper", "joint_torque_of_hand_force"]
+
+
+def joint_torque_of_hand_force(J: torch.Tensor, F: torch.Tensor) -> torch.Tensor:
+    """Joint torques of a force at the hand, ``tau = J^T F`` (virtual work).
+
+    Args:
+        J: (batch, 2, 2) hand Jacobian ``dp_i / dq_j``, m/rad.
+        F: (batch, 2) force on the hand in the task frame, N.
+
+    Returns:
+        (batch, 2) joint torques, N m.
+    """
+    return (J.transpose(-1, -2) @ F.unsqueeze(-1)).squeeze(-1)
+
+
+def forced_derivative(
+    arm: Arm, state: ArmState, u: torch.Tensor, tau_ext: torch.Tensor, batch_last: bool = False
+):
+    """Time derivative of (q, qd, activation) under excitations ``u`` and torques ``tau_ext``.
+
+    The recipe of ``Arm._derivative``: geometry (eqs. 4-5) -> activation (eq. 1) -> muscle force
+    (eqs. 2-3) -> joint torques (eq. 5) plus ``tau_ext`` -> skeleton (eq. 6).
+
+    Args:
+        arm: the plant.
+        state: the arm's state, (batch, ...) tensors ((..., batch) with ``batch_last``).
+        u: (batch, 9) excitations in [0, 1].
+        tau_ext: (batch, 2) external joint torques, N m.
+        batch_last: the layout of every tensor.
+
+    Returns:
+        (derivative ``ArmState``, the step's musculotendon lengths (batch, 9), m).
+    """
+    q, qd, a = state.q, state.qd, state.activation
+    muscles = _batch_last.LaneMuscles(arm.muscles) if batch_last else arm.muscles
+    L_mt, dL1, dL2 = arm.geometry._lengths_and_gradient(q, batch_last)  # R = -dL/dq
+    if batch_last:
+        dL = torch.stack([dL1, dL2])
+        v_mt = (dL * qd.unsqueeze(1)).sum(0)  # eq. (4)
+    else:
+        dL = torch.stack([dL1, dL2], 1)
+        v_mt = (dL * qd.unsqueeze(-1)).sum(1)
+    da = muscles.activation_rate(u, a)  # eq. (1)
+    F = arm.tendon.forces(muscles, a, state.fiber_length, L_mt, v_mt).tendon_force_N  # (2)-(3)
+    if batch_last:
+        tau = -(dL * F.unsqueeze(0)).sum(1)  # eq. (5)
+    else:
+        tau = -(dL * F.unsqueeze(1)).sum(-1)
+    qdd = arm.skeleton._acceleration(q, qd, tau + tau_ext, batch_last)  # eq. (6) + tau_ext
+    return ArmState(q=qd, qd=qdd, activation=da, fiber_length=None), L_mt
+
+
+def forced_step(
+    arm: Arm, state: ArmState, u: torch.Tensor, tau_ext: torch.Tensor, batch_last: bool = False
+) -> ArmState:
+    """One plant step of ``arm.dt`` (its sub-steps, its integrator, its tendon's fibre update)
+    with ``u`` and ``tau_ext`` held; ``Arm.step`` when ``tau_ext`` is zero."""
+    h = arm.dt / arm.substeps
+    for _ in range(arm.substeps):
+
+        def f(s):
+            return forced_derivative(arm, s, u, tau_ext, batch_last)
+
+        nxt, L_now = arm.integrator.step(f, state, h)
+        if arm.tendon.has_state:  # the compliant fibre: the tendon's own update, as Arm._step
+            muscles = _batch_last.LaneMuscles(arm.muscles) if batch_last else arm.muscles
+            L_next = arm.geometry._lengths_and_gradient(nxt.q, batch_last)[0]
+            l_m = arm.tendon.advance_fiber_length(
+                muscles, state.activation, state.fiber_length, L_now, (L_next - L_now) / h, h
+            )
+            nxt = nxt.replace(fiber_length=l_m)
+        state = nxt
+    return state
+
+
+def _fields(s: ArmState) -> tuple:
+    return s.q, s.qd, s.activation, s.fiber_length
+
+
+class ForcedStepper:
+    """``n_steps`` plant steps under one held action and external torque, eager or compiled.
+
+    Args:
+        arm: the plant (its ``dt`` is the plant step).
+        n_steps: plant steps per call (the env's control step over ``arm.dt``).
+        compile: run the steps as one ``torch.compile``'d chunk (TorchInductor; the kernels are
+            cached between processes as the arm's). A failed compilation falls back to eager with
+            one warning.
+        layout: ``"batch-first"`` or ``"batch-last"`` (the chunk transposes the state once per
+            call and runs the same step on (features, batch) tensors; faster at large batch);
+            None picks batch-last from ``Arm.EAGER_BATCH_LAST_MIN`` samples on, per call.
+    """
+
+    def __init__(self, arm: Arm, n_steps: int, compile: bool = False, layout: str | None = None):
+        if int(n_steps) != n_steps or n_steps < 1:
+            raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
+        if layout not in (None, "batch-first", "batch-last"):
+            raise ValueError(f"layout must be None, 'batch-first' or 'batch-last', got {layout!r}")
+        if layout == "batch-last" and not _batch_last.supports(arm):
+            raise ValueError("layout='batch-last' needs the library's own plant classes")
+        self.arm, self.n_steps, self.layout = arm, int(n_steps), layout
+        self._fast = {}
+        self.compiled = bool(compile)
+        if compile:
+            use_persistent_cache()
+
+    def _chunk(self, last: bool):
+        arm, n = self.arm, self.n_steps
+
+        def chunk(q, qd, a, l_m, u, tau_ext):
+            s = ArmState(q, qd, a, l_m)
+            for _ in range(n):
+                s = forced_step(arm, s, u, tau_ext, last)
+            return s.q, s.qd, s.activation, s.fiber_length
+
+        return chunk
+
+    def _runner(self, last: bool):
+        if last not in self._fast:
+            chunk = self._chunk(last)
+            if self.compiled:
+                fast = torch.compile(
+                    chunk, dynamic=False, options={"guard_filter_fn": _input_guards_only}
+                )
+                self._fast[last] = (fast, chunk)
+            else:
+                self._fast[last] = (chunk, chunk)
+        return self._fast[last]
+
+    def __call__(self, state: ArmState, u: torch.Tensor, tau_ext: torch.Tensor) -> ArmState:
+        """Advance ``state`` (batch B) by ``n_steps * arm.dt`` under ``u`` (B, 9) and ``tau_ext``
+        (B, 2), N m, both held."""
+        if self.layout is None:
+            last = state.batch_size >= Arm.EAGER_BATCH_LAST_MIN and _batch_last.supports(self.arm)
+        else:
+            last = self.layout == "batch-last"
+        fast, eager = self._runner(last)
+        args = (*_fields(state), u, tau_ext)
+        if last:
+            args = tuple(None if x is None else x.T.contiguous() for x in args)
+        try:
+            out = fast(*args)
+        except Exception as exc:  # noqa: BLE001 - any compiler failure falls back
+            if fast is eager:
+                raise
+            first = (str(exc).strip().splitlines() or [""])[0][:200]
+            warnings.warn(
+                f"torch.compile failed ({type(exc).__name__}: {first}); running eagerly",
+                stacklevel=2,
+            )
+            self._fast[last] = (eager, eager)
+            out = eager(*args)
+        if last:
+            out = tuple(None if x is None else x.T.contiguous() for x in out)
+        return ArmState(*out)

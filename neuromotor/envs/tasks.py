@@ -1,0 +1,413 @@
+"""Tasks of the envs: where the trials start and aim, when they go, what pushes, what they cost.
+
+A task is a frozen dataclass with
+
+- ``duration_s``: the episode length, s;
+- ``n_inputs``: entries of its part of the observation;
+- ``field``: a :class:`~neuromotor.envs.forces.ViscousField` or None;
+- ``bind(arm)``: the task checked against the plant (start posture and every target inside the
+  workspace, through :class:`~neuromotor.task.CenterOutTask`'s workspace check);
+- ``sample(arm, batch, generator, dtype, device, options) -> Trial``: a batch of trials;
+- ``inputs(trial, k)``: (batch, n_inputs) task inputs at control step k;
+- ``cost(trial, k, p, v, u, last)``: (batch,) cost of step k.
+
+The cost of a step is ``w_p ||p - g_k||^2 + w_u mean(u^2)`` (m^2), plus eq. (32)'s
+``gamma2 ||v||^2`` on the last step, with ``g_k`` the goal at step k: the start before the go
+cue (and throughout a catch trial), the target after it.
+
+The paper's open-loop center-out reach is :class:`PaperCenterOut`: the ``CenterOutTask`` of
+``neuromotor.task`` (its start posture, targets A-H and loss eq. (32), not a copy), run for the
+execution period, with the loss of eq. (32) at the final step only.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from dataclasses import field as _field
+
+import torch
+
+from ..task import CenterOutTask
+from .forces import StepLoad, ViscousField
+
+__all__ = [
+    "Trial",
+    "ReachCost",
+    "RandomTargetReach",
+    "DelayedCenterOut",
+    "CurlFieldReach",
+    "PostureHold",
+    "PaperCenterOut",
+]
+
+NEVER = 2**31 - 1
+"""The step index of an event that does not happen (a catch trial's go cue)."""
+
+
+@dataclass(frozen=True)
+class Trial:
+    """A batch of trials, (batch, ...) tensors.
+
+    Attributes:
+        start_q: (batch, 2) start joint angles, rad.
+        start_hand: (batch, 2) start hand position, m.
+        target: (batch, 2) target hand position, m.
+        go_step: (batch,) control step of the go cue (``NEVER`` on catch trials).
+        catch: (batch,) bool, no go cue: the hand must stay at the start.
+        field_on: (batch,) bool, the task's force field acts.
+        hand_load_N: (batch, 2) step-load force at the hand, N.
+        joint_load_Nm: (batch, 2) step-load torque at the joints, N m.
+        load_on_step, load_off_step: (batch,) the load acts for ``on <= k < off``.
+    """
+
+    start_q: torch.Tensor
+    start_hand: torch.Tensor
+    target: torch.Tensor
+    go_step: torch.Tensor
+    catch: torch.Tensor
+    field_on: torch.Tensor
+    hand_load_N: torch.Tensor
+    joint_load_Nm: torch.Tensor
+    load_on_step: torch.Tensor
+    load_off_step: torch.Tensor
+
+    @property
+    def batch_size(self) -> int:
+        return self.start_q.shape[0]
+
+    def goal(self, k: int) -> torch.Tensor:
+        """(batch, 2) goal of step k: the target from the go cue on, else the start, m."""
+        go = (self.go_step <= k).unsqueeze(-1)
+        return torch.where(go, self.target, self.start_hand)
+
+
+@dataclass(frozen=True)
+class ReachCost:
+    """Weights of the per-step cost.
+
+    Attributes:
+        position: w_p, weight of the squared distance to the goal, per step (1).
+        effort: w_u, weight of the mean squared excitation, m^2 (1e-4).
+        final_speed_s2: gamma2 of eq. (32) on the last step's squared hand speed, s^2 (0.005).
+    """
+
+    position: float = 1.0
+    effort: float = 1e-4
+    final_speed_s2: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("position", "effort", "final_speed_s2"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ValueError(f"ReachCost.{name} must be finite and >= 0, got {v!r}")
+
+
+def _options(options, allowed: tuple[str, ...]) -> dict:
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(f"unknown task options {unknown}; allowed are {sorted(allowed)}")
+    return options
+
+
+class _Task:
+    """What the tasks share: the workspace (a bound CenterOutTask), trials, inputs, the cost."""
+
+    center: CenterOutTask
+    duration_s: float
+    cost_weights: ReachCost
+    field: ViscousField | None = None
+    n_inputs = 3  # target relative to the start / radius (2), go cue (1)
+    OPTIONS: tuple[str, ...] = ()
+
+    def _check_common(self) -> None:
+        if not isinstance(self.center, CenterOutTask):
+            raise ValueError(f"center must be a CenterOutTask, got {type(self.center).__name__}")
+        if not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise ValueError(f"duration_s must be positive and finite, got {self.duration_s!r}")
+        if not isinstance(self.cost_weights, ReachCost):
+            raise ValueError(f"cost_weights must be a ReachCost, got {self.cost_weights!r}")
+
+    def bind(self, arm):
+        """The task with its workspace bound to ``arm.kinematics`` (checks posture, targets)."""
+        return replace(self, center=self.center.bind(arm.kinematics))
+
+    def _start(self, batch: int, dtype, device):
+        q = self.center.start_posture(dtype=dtype, device=device).expand(batch, 2)
+        p = self.center.start_hand(dtype=dtype, device=device).expand(batch, 2)
+        return q, p
+
+    def _trial(self, q, p, target, go_step, catch=None, field_on=None, load=None) -> Trial:
+        B, dev = q.shape[0], q.device
+        z2 = torch.zeros(B, 2, dtype=q.dtype, device=dev)
+        never = torch.full((B,), NEVER, dtype=torch.long, device=dev)
+        catch = torch.zeros(B, dtype=torch.bool, device=dev) if catch is None else catch
+        field_on = torch.zeros(B, dtype=torch.bool, device=dev) if field_on is None else field_on
+        hand, joint, on, off = (z2, z2, never, never) if load is None else load
+        return Trial(q, p, target, go_step, catch, field_on, hand, joint, on, off)
+
+    def inputs(self, trial: Trial, k: int) -> torch.Tensor:
+        """(batch, 3): ``(target - start) / radius`` (shown from the start) and the go cue
+        (1 from the go step on, 0 before and on catch trials)."""
+        rel = (trial.target - trial.start_hand) / self.center.radius_m
+        go = (trial.go_step <= k).to(rel.dtype).unsqueeze(-1)
+        return torch.cat([rel, go], -1)
+
+    def cost(self, trial, k, p, v, u, last: bool) -> torch.Tensor:
+        """(batch,) cost of step k (module docstring), m^2."""
+        w = self.cost_weights
+        c = w.position * (p - trial.goal(k)).square().sum(-1) + w.effort * u.square().mean(-1)
+        if last:
+            c = c + w.final_speed_s2 * v.square().sum(-1)  # eq. (32)'s speed term
+        return c
+
+
+def _uniform_disk(n, radius, generator, dtype, device):
+    """n points uniform on a disk of ``radius`` (sqrt of a uniform radius), (n, 2)."""
+    r = radius * torch.rand(n, generator=generator, dtype=torch.float64).sqrt()
+    th = 2 * math.pi * torch.rand(n, generator=generator, dtype=torch.float64)
+    return torch.stack([r * th.cos(), r * th.sin()], -1).to(dtype=dtype, device=device)
+
+
+@dataclass(frozen=True)
+class RandomTargetReach(_Task):
+    """Reach from the start posture to a target drawn uniformly on a disk around the start hand
+    (MotorNet's ``RandomTargetReach``, here in a workspace region checked reachable).
+
+    Attributes:
+        center: start posture and the disk's radius (``radius_m``, 0.14 m: the paper's circle,
+            whose points are checked reachable when bound).
+        duration_s: episode length, s (0.6).
+        cost_weights: the per-step cost.
+    """
+
+    center: CenterOutTask = _field(default_factory=CenterOutTask)
+    duration_s: float = 0.6
+    cost_weights: ReachCost = _field(default_factory=ReachCost)
+
+    def __post_init__(self) -> None:
+        self._check_common()
+
+    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+        _options(options, ())
+        q, p = self._start(batch, dtype, device)
+        target = p + _uniform_disk(batch, self.center.radius_m, generator, dtype, device)
+        go = torch.zeros(batch, dtype=torch.long, device=device)
+        return self._trial(q, p, target, go)
+
+
+@dataclass(frozen=True)
+class DelayedCenterOut(_Task):
+    """Center-out reaching with an instructed delay: the target shows at the start, the go cue
+    comes after a random delay; on catch trials it never comes and the hand must stay.
+
+    Attributes:
+        center: start posture and targets (``CenterOutTask(radius_m=0.1)``: 8 targets on a
+            10 cm circle).
+        delay_range_s: the go cue's time, uniform in this range, s ((0.1, 0.3)).
+        catch_probability: fraction of catch trials (0.2).
+        duration_s: episode length, s (0.7).
+        cost_weights: the per-step cost.
+    """
+
+    center: CenterOutTask = _field(default_factory=lambda: CenterOutTask(radius_m=0.1))
+    delay_range_s: tuple[float, float] = (0.1, 0.3)
+    catch_probability: float = 0.2
+    duration_s: float = 0.7
+    cost_weights: ReachCost = _field(default_factory=ReachCost)
+    OPTIONS = ("catch", "target_index")
+
+    def __post_init__(self) -> None:
+        self._check_common()
+        lo, hi = (float(x) for x in self.delay_range_s)
+        if not (0 <= lo <= hi < self.duration_s):
+            raise ValueError(
+                f"delay_range_s must satisfy 0 <= low <= high < duration_s = {self.duration_s}, "
+                f"got {self.delay_range_s!r}"
+            )
+        object.__setattr__(self, "delay_range_s", (lo, hi))
+        if not (0 <= self.catch_probability <= 1):
+            raise ValueError(f"catch_probability must be in [0, 1], got {self.catch_probability!r}")
+
+    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+        """Options: ``catch`` (bool: every trial a catch trial, or none), ``target_index``
+        ((batch,) ints into the targets: which target each trial shows)."""
+        opts = _options(options, self.OPTIONS)
+        q, p = self._start(batch, dtype, device)
+        targets = self.center.targets(dtype=dtype, device=device)
+        if "target_index" in opts:
+            idx = torch.as_tensor(opts["target_index"], dtype=torch.long)
+            if idx.shape != (batch,) or (idx < 0).any() or (idx >= len(targets)).any():
+                raise ValueError(
+                    f"target_index must be {batch} integers in [0, {len(targets)}), got {idx}"
+                )
+        else:
+            idx = torch.randint(len(targets), (batch,), generator=generator)
+        target = targets[idx.to(device)]
+        lo, hi = self.delay_range_s
+        t_go = lo + (hi - lo) * torch.rand(batch, generator=generator, dtype=torch.float64)
+        dt = arm_dt(arm)
+        go = torch.round(t_go / dt).long().to(device)
+        if "catch" in opts:
+            catch = torch.full((batch,), bool(opts["catch"]), dtype=torch.bool)
+        else:
+            catch = torch.rand(batch, generator=generator) < self.catch_probability
+        catch = catch.to(device)
+        go = torch.where(catch, torch.full_like(go, NEVER), go)
+        return self._trial(q, p, target, go, catch=catch)
+
+
+def arm_dt(env_or_arm) -> float:
+    """The control step, s: ``env.dt`` (tasks are sampled by an env, which passes itself)."""
+    return float(env_or_arm.dt)
+
+
+@dataclass(frozen=True)
+class CurlFieldReach(_Task):
+    """Center-out reaches in a velocity-dependent field (Shadmehr & Mussa-Ivaldi 1994).
+
+    Whether the field acts is chosen per ``reset``: ``options={"field": True}`` (field trials)
+    or ``False`` (null-field and catch trials: the after-effects). :func:`curl_schedule` gives
+    the classic sequence.
+
+    Attributes:
+        center: start posture and the 8 targets (10 cm circle).
+        field: the field (a clockwise curl of 15 N s/m).
+        duration_s: episode length, s (0.6).
+        cost_weights: the per-step cost.
+    """
+
+    center: CenterOutTask = _field(default_factory=lambda: CenterOutTask(radius_m=0.1))
+    field: ViscousField = _field(default_factory=ViscousField.curl)
+    duration_s: float = 0.6
+    cost_weights: ReachCost = _field(default_factory=ReachCost)
+    OPTIONS = ("field", "target_index")
+
+    def __post_init__(self) -> None:
+        self._check_common()
+        if not isinstance(self.field, ViscousField):
+            raise ValueError(f"field must be a ViscousField, got {self.field!r}")
+
+    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+        """Options: ``field`` (bool, default False), ``target_index`` ((batch,) ints)."""
+        opts = _options(options, self.OPTIONS)
+        q, p = self._start(batch, dtype, device)
+        targets = self.center.targets(dtype=dtype, device=device)
+        if "target_index" in opts:
+            idx = torch.as_tensor(opts["target_index"], dtype=torch.long)
+            if idx.shape != (batch,) or (idx < 0).any() or (idx >= len(targets)).any():
+                raise ValueError(
+                    f"target_index must be {batch} integers in [0, {len(targets)}), got {idx}"
+                )
+        else:
+            idx = torch.randint(len(targets), (batch,), generator=generator)
+        on = torch.full((batch,), bool(opts.get("field", False)), dtype=torch.bool, device=device)
+        go = torch.zeros(batch, dtype=torch.long, device=device)
+        return self._trial(q, p, targets[idx.to(device)], go, field_on=on)
+
+
+def curl_schedule(n_null: int, n_field: int, n_catch: int) -> list[bool]:
+    """Field on/off per block of trials: null-field, field, then catch (field off)."""
+    for name, n in (("n_null", n_null), ("n_field", n_field), ("n_catch", n_catch)):
+        if int(n) != n or n < 0:
+            raise ValueError(f"{name} must be an integer >= 0, got {n!r}")
+    return [False] * n_null + [True] * n_field + [False] * n_catch
+
+
+@dataclass(frozen=True)
+class PostureHold(_Task):
+    """Hold the start posture; a step load at the hand switches on and the hand must return.
+
+    Attributes:
+        center: the posture (S, 50 and 90 deg).
+        load_N: magnitude of the hand load, N (5); its direction is uniform per trial, or given
+            by ``options={"direction_rad": (batch,)}``.
+        onset_s: when the load switches on, s (0.1).
+        duration_s: episode length, s (0.7).
+        joint_load: an additional step torque at the joints (``StepLoad.joint_torque_Nm``) with
+            the same onset, or None.
+        cost_weights: the per-step cost (the goal is the start throughout).
+    """
+
+    center: CenterOutTask = _field(default_factory=CenterOutTask)
+    load_N: float = 5.0
+    onset_s: float = 0.1
+    duration_s: float = 0.7
+    joint_load: StepLoad | None = None
+    cost_weights: ReachCost = _field(default_factory=ReachCost)
+    OPTIONS = ("direction_rad",)
+
+    def __post_init__(self) -> None:
+        self._check_common()
+        if not (math.isfinite(self.load_N) and self.load_N >= 0):
+            raise ValueError(f"load_N must be finite and >= 0, got {self.load_N!r}")
+        if not (0 <= self.onset_s < self.duration_s):
+            raise ValueError(f"onset_s must be in [0, duration_s), got {self.onset_s!r}")
+        if self.joint_load is not None and not isinstance(self.joint_load, StepLoad):
+            raise ValueError(f"joint_load must be a StepLoad or None, got {self.joint_load!r}")
+
+    n_inputs = 3
+
+    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+        opts = _options(options, self.OPTIONS)
+        q, p = self._start(batch, dtype, device)
+        if "direction_rad" in opts:
+            th = torch.as_tensor(opts["direction_rad"], dtype=torch.float64).reshape(-1)
+            if th.shape != (batch,):
+                raise ValueError(f"direction_rad must have shape ({batch},), got {tuple(th.shape)}")
+        else:
+            th = 2 * math.pi * torch.rand(batch, generator=generator, dtype=torch.float64)
+        F = self.load_N * torch.stack([th.cos(), th.sin()], -1)
+        dt = arm_dt(arm)
+        on = torch.full((batch,), round(self.onset_s / dt), dtype=torch.long, device=device)
+        off = torch.full((batch,), 2**31 - 1, dtype=torch.long, device=device)
+        tj = (0.0, 0.0) if self.joint_load is None else self.joint_load.joint_torque_Nm
+        joint = torch.tensor(tj, dtype=dtype, device=device).expand(batch, 2)
+        go = torch.full((batch,), NEVER, dtype=torch.long, device=device)
+        load = (F.to(dtype=dtype, device=device), joint, on, off)
+        return self._trial(q, p, p, go, load=load)
+
+
+@dataclass(frozen=True)
+class PaperCenterOut(_Task):
+    """The paper's open-loop center-out reach as an env task.
+
+    The ``CenterOutTask`` of the open-loop pipeline (start posture S, targets A-H at 14 cm,
+    eq. (32)) for the execution period (0.27 s); the cost is eq. (32),
+    ``task.loss(p_T, v_T, target)``, on the last step only. Its input is the preparation input
+    ``task.input(target)`` and a go cue that is 1 throughout.
+
+    Attributes:
+        center: the paper's task (``CenterOutTask()``).
+        duration_s: 0.27 s, the 270 execution steps.
+    """
+
+    center: CenterOutTask = _field(default_factory=CenterOutTask)
+    duration_s: float = 0.27
+    cost_weights: ReachCost = _field(default_factory=ReachCost)
+    OPTIONS = ("target_index",)
+
+    def __post_init__(self) -> None:
+        self._check_common()
+
+    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+        opts = _options(options, self.OPTIONS)
+        q, p = self._start(batch, dtype, device)
+        targets = self.center.targets(dtype=dtype, device=device)
+        if "target_index" in opts:
+            idx = torch.as_tensor(opts["target_index"], dtype=torch.long)
+            if idx.shape != (batch,) or (idx < 0).any() or (idx >= len(targets)).any():
+                raise ValueError(
+                    f"target_index must be {batch} integers in [0, {len(targets)}), got {idx}"
+                )
+        else:
+            idx = torch.arange(batch) % len(targets)
+        go = torch.zeros(batch, dtype=torch.long, device=device)
+        return self._trial(q, p, targets[idx.to(device)], go)
+
+    def cost(self, trial, k, p, v, u, last: bool) -> torch.Tensor:
+        """Eq. (32) on the last step (``CenterOutTask.loss``), zero before."""
+        if not last:
+            return torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
+        return self.center.loss(p, v, trial.target)
