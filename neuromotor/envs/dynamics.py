@@ -20,7 +20,7 @@ import warnings
 
 import torch
 
-from ..plant import _batch_last
+from ..plant import _basis, _batch_last
 from ..plant.arm import Arm, ArmState, _input_guards_only
 from ..plant.compile_cache import use_persistent_cache
 
@@ -100,71 +100,129 @@ def forced_step(
     return state
 
 
+def hand_batch_last(kinematics, q: torch.Tensor):
+    """Hand position and Jacobian columns on batch-last tensors (the kinematics' own fitted
+    polynomial through the plant's evaluator, ``_basis.powers`` / ``_basis.contract``).
+
+    Args:
+        kinematics: the arm's ``HandKinematics``.
+        q: (2, batch) joint angles, rad.
+
+    Returns:
+        p (2, batch), m; dp/dq_1 and dp/dq_2, each (2, batch), m/rad.
+    """
+    basis, C = kinematics._basis, kinematics.hand_coef_monomial.to(q.dtype)
+    s1 = (q[0] - basis.center_rad[0]) / basis.half_width_rad[0]
+    s2 = (q[1] - basis.center_rad[1]) / basis.half_width_rad[1]
+    P1, dP1 = _basis.powers(s1, C.shape[0] - 1, batch_last=True)
+    P2, dP2 = _basis.powers(s2, C.shape[1] - 1, batch_last=True)
+    p, d1, d2 = _basis.contract(P1, dP1, P2, dP2, C, batch_last=True)
+    return p, d1 / basis.half_width_rad[0], d2 / basis.half_width_rad[1]
+
+
 def _fields(s: ArmState) -> tuple:
     return s.q, s.qd, s.activation, s.fiber_length
 
 
+def _t(x):
+    return None if x is None else x.T.contiguous()
+
+
 class ForcedStepper:
-    """``n_steps`` plant steps under one held action and external torque, eager or compiled.
+    """One control step of an env: external torques, ``n_steps`` plant steps, the senses.
+
+    A call takes the state, the action and the external loads and returns the new state with
+    what is sensed at it::
+
+        F = g (B v) + F_load                 (field at the hand, eq. F = B v, and a hand load)
+        tau_ext = J(q)^T F + tau_load        (held over the control step)
+        n_steps x forced_step(arm, ., u, tau_ext)
+        p, J = kinematics(q'), v = J qd', s = sense(arm, q', qd')
+
+    eagerly, or as one ``torch.compile``'d function (TorchInductor; the kernels cached between
+    processes as the arm's, ``Arm.compile``'s guard filter), which removes eager mode's
+    per-operation overhead from the plant steps and the senses alike.
 
     Args:
         arm: the plant (its ``dt`` is the plant step).
         n_steps: plant steps per call (the env's control step over ``arm.dt``).
-        compile: run the steps as one ``torch.compile``'d chunk (TorchInductor; the kernels are
-            cached between processes as the arm's). A failed compilation falls back to eager with
-            one warning.
-        layout: ``"batch-first"`` or ``"batch-last"`` (the chunk transposes the state once per
-            call and runs the same step on (features, batch) tensors; faster at large batch);
-            None picks batch-last from ``Arm.EAGER_BATCH_LAST_MIN`` samples on, per call.
+        sense: ``sense(arm, q, qd) -> (batch, n)`` proprioception.
+        compile: compile the call (per batch size; a failure falls back to eager, one warning).
+        layout: the plant steps' layout, ``"batch-first"`` or ``"batch-last"`` (transposed once
+            per call, inside the compiled function); None picks batch-last from
+            ``Arm.EAGER_BATCH_LAST_MIN`` samples on.
     """
 
-    def __init__(self, arm: Arm, n_steps: int, compile: bool = False, layout: str | None = None):
+    def __init__(
+        self, arm: Arm, n_steps: int, sense, compile: bool = False, layout: str | None = None
+    ):
         if int(n_steps) != n_steps or n_steps < 1:
             raise ValueError(f"n_steps must be an integer >= 1, got {n_steps!r}")
         if layout not in (None, "batch-first", "batch-last"):
             raise ValueError(f"layout must be None, 'batch-first' or 'batch-last', got {layout!r}")
         if layout == "batch-last" and not _batch_last.supports(arm):
             raise ValueError("layout='batch-last' needs the library's own plant classes")
-        self.arm, self.n_steps, self.layout = arm, int(n_steps), layout
-        self._fast = {}
+        self.arm, self.n_steps, self.layout, self.sense = arm, int(n_steps), layout, sense
+        self._fns = {}
         self.compiled = bool(compile)
         if compile:
             use_persistent_cache()
 
-    def _chunk(self, last: bool):
-        arm, n = self.arm, self.n_steps
+    def _function(self, last: bool):
+        arm, n, sense = self.arm, self.n_steps, self.sense
 
-        def chunk(q, qd, a, l_m, u, tau_ext):
+        def transition(q, qd, a, l_m, u, v, J, B, gain, hand_load, joint_load):
+            F = gain * (v @ B.T) + hand_load  # the field F = B v (gain 0 or 1), a hand load
+            tau_ext = joint_torque_of_hand_force(J, F) + joint_load
             s = ArmState(q, qd, a, l_m)
+            if not last:
+                for _ in range(n):
+                    s = forced_step(arm, s, u, tau_ext, False)
+                p, J = arm.kinematics.position_and_jacobian(s.q)
+                v = (J @ s.qd.unsqueeze(-1)).squeeze(-1)
+                return (*_fields(s), p, v, J, sense(arm, s.q, s.qd))
+            # batch-last: the plant steps, the hand and the senses on (features, batch) tensors
+            s, u, tau_ext = ArmState(*(_t(x) for x in _fields(s))), _t(u), _t(tau_ext)
             for _ in range(n):
-                s = forced_step(arm, s, u, tau_ext, last)
-            return s.q, s.qd, s.activation, s.fiber_length
+                s = forced_step(arm, s, u, tau_ext, True)
+            p, J1, J2 = hand_batch_last(arm.kinematics, s.q)
+            v = J1 * s.qd[:1] + J2 * s.qd[1:]  # v = J qd
+            prop = sense(arm, s.q, s.qd, batch_last=True)
+            J = torch.stack([J1.T, J2.T], -1)  # (batch, 2, 2): J[b, i, j] = dp_i / dq_j
+            return (*(_t(x) for x in _fields(s)), _t(p), _t(v), J, _t(prop))
 
-        return chunk
+        return transition
 
     def _runner(self, last: bool):
-        if last not in self._fast:
-            chunk = self._chunk(last)
+        if last not in self._fns:
+            fn = self._function(last)
+            fast = fn
             if self.compiled:
                 fast = torch.compile(
-                    chunk, dynamic=False, options={"guard_filter_fn": _input_guards_only}
+                    fn, dynamic=False, options={"guard_filter_fn": _input_guards_only}
                 )
-                self._fast[last] = (fast, chunk)
-            else:
-                self._fast[last] = (chunk, chunk)
-        return self._fast[last]
+            self._fns[last] = (fast, fn)
+        return self._fns[last]
 
-    def __call__(self, state: ArmState, u: torch.Tensor, tau_ext: torch.Tensor) -> ArmState:
-        """Advance ``state`` (batch B) by ``n_steps * arm.dt`` under ``u`` (B, 9) and ``tau_ext``
-        (B, 2), N m, both held."""
+    def __call__(self, state: ArmState, u, v, J, B, gain, hand_load, joint_load):
+        """Advance ``state`` (batch B') by ``n_steps * arm.dt``.
+
+        Args:
+            state: the arm's state.
+            u: (B', 9) excitations, held.
+            v, J: (B', 2) hand velocity (m/s) and (B', 2, 2) hand Jacobian at ``state``.
+            B: (2, 2) field matrix, N s/m; gain: (B', 1) 1 where the field acts, else 0.
+            hand_load: (B', 2) N; joint_load: (B', 2) N m.
+
+        Returns:
+            (new ArmState, p (B', 2), v (B', 2), J (B', 2, 2), proprioception (B', n)).
+        """
         if self.layout is None:
             last = state.batch_size >= Arm.EAGER_BATCH_LAST_MIN and _batch_last.supports(self.arm)
         else:
             last = self.layout == "batch-last"
         fast, eager = self._runner(last)
-        args = (*_fields(state), u, tau_ext)
-        if last:
-            args = tuple(None if x is None else x.T.contiguous() for x in args)
+        args = (*_fields(state), u, v, J, B, gain, hand_load, joint_load)
         try:
             out = fast(*args)
         except Exception as exc:  # noqa: BLE001 - any compiler failure falls back
@@ -175,8 +233,6 @@ class ForcedStepper:
                 f"torch.compile failed ({type(exc).__name__}: {first}); running eagerly",
                 stacklevel=2,
             )
-            self._fast[last] = (eager, eager)
+            self._fns[last] = (eager, eager)
             out = eager(*args)
-        if last:
-            out = tuple(None if x is None else x.T.contiguous() for x in out)
-        return ArmState(*out)
+        return (ArmState(*out[:4]), *out[4:])

@@ -83,10 +83,15 @@ class ArmEnv:
         self.d_v = delay_steps(self.observation.vision_delay_s, dt, "vision_delay_s")
         self.task = (RandomTargetReach() if task is None else task).bind(self.arm)
         self.n_steps = max(1, round(self.task.duration_s / dt))
-        self.stepper = ForcedStepper(self.arm, round(n_sub), compile=compile, layout=layout)
+        self.stepper = ForcedStepper(
+            self.arm,
+            round(n_sub),
+            self.observation.proprioception.sense,
+            compile=compile,
+            layout=layout,
+        )
         self.action_size = self.arm.n_muscles
         self.observation_size = self.task.n_inputs + self.observation.size
-        self._field = None if self.task.field is None else self.task.field
         self.state: ArmState | None = None
         self.trial: Trial | None = None
         self.k = 0
@@ -94,6 +99,7 @@ class ArmEnv:
         self._noise_gen = torch.Generator(device=self.device)
         self._gen.manual_seed(0)
         self._noise_gen.manual_seed(1)
+        self._std = {}
 
     # ------------------------------------------------------------------ episode
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -126,6 +132,7 @@ class ArmEnv:
         with torch.no_grad():
             self.state = self.arm.rest_state(q0, a0)
         self.k = 0
+        self._prepare_loads()
         p, J = self.arm.kinematics.position_and_jacobian(self.state.q)
         self._hand = (p, (J @ self.state.qd.unsqueeze(-1)).squeeze(-1), J)
         prop = self.observation.proprioception.sense(self.arm, self.state.q, self.state.qd)
@@ -134,23 +141,38 @@ class ArmEnv:
         obs = self._observe(self._vision.fill(p), self._prop.fill(prop))
         return obs, {"trial": self.trial, "hand": p}
 
-    def _noise(self, x: torch.Tensor, std: float) -> torch.Tensor:
-        if std == 0 or self._deterministic:
-            return x
-        return x + std * torch.randn(
-            x.shape, generator=self._noise_gen, dtype=x.dtype, device=x.device
+    def _prepare_loads(self) -> None:
+        """The episode's field gain (batch, 1), field matrix (2, 2) and, per control step, the
+        loads acting (n_steps, batch, 2): computed once, read as views in ``step``."""
+        tr, f = self.trial, self.dtype
+        like = tr.start_q
+        field = self.task.field
+        self._B = torch.zeros(2, 2, dtype=f, device=self.device) if field is None else (
+            field.matrix(like)
         )
+        self._gain = tr.field_on.to(f).unsqueeze(-1)
+        k = torch.arange(self.n_steps, device=self.device).unsqueeze(-1)
+        on = ((tr.load_on_step <= k) & (k < tr.load_off_step)).to(f).unsqueeze(-1)
+        self._hand_load = on * tr.hand_load_N  # (n_steps, batch, 2)
+        self._joint_load = on * tr.joint_load_Nm
 
     def _observe(self, vision: torch.Tensor, prop: torch.Tensor) -> torch.Tensor:
         m = self.observation
-        return torch.cat(
-            [
-                self.task.inputs(self.trial, self.k),
-                self._noise(vision, m.vision_noise_m),
-                self._noise(prop, m.proprioception_noise),
-            ],
-            -1,
-        )
+        senses = torch.cat([vision, prop], -1)
+        if not self._deterministic and (m.vision_noise_m > 0 or m.proprioception_noise > 0):
+            std = self._std.get((senses.dtype, senses.device))
+            if std is None:
+                std = torch.tensor(
+                    [m.vision_noise_m] * 2 + [m.proprioception_noise] * prop.shape[-1],
+                    dtype=senses.dtype,
+                    device=senses.device,
+                )
+                self._std[senses.dtype, senses.device] = std
+            noise = torch.randn(
+                senses.shape, generator=self._noise_gen, dtype=senses.dtype, device=senses.device
+            )
+            senses = torch.addcmul(senses, noise, std)
+        return torch.cat([self.task.inputs(self.trial, self.k), senses], -1)
 
     def _check_action(self, action) -> torch.Tensor:
         B = self.trial.batch_size
@@ -167,16 +189,11 @@ class ArmEnv:
 
     def external_torque(self) -> torch.Tensor:
         """(batch, 2) external joint torques at the current step: the field and the hand load
-        through ``J^T``, plus the joint load, N m."""
-        tr, k = self.trial, self.k
+        through ``J^T``, plus the joint load, N m (what ``step`` applies over the step)."""
         p, v, J = self._hand
-        F = torch.zeros_like(v)
-        if self._field is not None:
-            F = torch.where(tr.field_on.unsqueeze(-1), self._field.force(v), F)
-        load_on = ((tr.load_on_step <= k) & (k < tr.load_off_step)).unsqueeze(-1)
-        F = F + torch.where(load_on, tr.hand_load_N, torch.zeros_like(F))
-        tau = joint_torque_of_hand_force(J, F)
-        return tau + torch.where(load_on, tr.joint_load_Nm, torch.zeros_like(tau))
+        k = self.k
+        F = self._gain * (v @ self._B.T) + self._hand_load[k]
+        return joint_torque_of_hand_force(J, F) + self._joint_load[k]
 
     def step(self, action: torch.Tensor):
         """Advance every episode by ``dt`` under ``action`` (batch, 9) excitations in [0, 1].
@@ -191,13 +208,13 @@ class ArmEnv:
         if self.k >= self.n_steps:
             raise ValueError(f"the episode is over ({self.n_steps} steps): call reset()")
         u = self._check_action(action)
-        tau_ext = self.external_torque()
-        self.state = self.stepper(self.state, u, tau_ext)
+        p, v, J = self._hand
+        k = self.k
+        self.state, p, v, J, prop = self.stepper(
+            self.state, u, v, J, self._B, self._gain, self._hand_load[k], self._joint_load[k]
+        )
         self.k += 1
-        p, J = self.arm.kinematics.position_and_jacobian(self.state.q)
-        v = (J @ self.state.qd.unsqueeze(-1)).squeeze(-1)
         self._hand = (p, v, J)
-        prop = self.observation.proprioception.sense(self.arm, self.state.q, self.state.qd)
         obs = self._observe(self._vision.push(p), self._prop.push(prop))
         last = self.k == self.n_steps
         cost = self.task.cost(self.trial, self.k, p, v, u, last)

@@ -44,18 +44,17 @@ class MuscleProprioception:
 
     size: int = field(default=18, init=False)
 
-    def sense(self, arm, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
-        """(batch, 18) lengths then velocities at joint angles ``q`` and velocities ``qd``."""
-        L, dL1, dL2 = arm.geometry._lengths_and_gradient(q)
-        v = dL1 * qd[:, :1] + dL2 * qd[:, 1:]  # eq. (4): v_MT = -R qd
-        k = arm.muscles.constants(q)
-        return torch.cat(
-            [
-                (L - k.tendon_slack_length_m) / k.optimal_fiber_length_m,
-                v / k.max_fiber_velocity_mps,
-            ],
-            -1,
-        )
+    def sense(self, arm, q: torch.Tensor, qd: torch.Tensor, batch_last: bool = False):
+        """(batch, 18) lengths then velocities at joint angles ``q`` (batch, 2), rad, and
+        velocities ``qd`` (batch, 2), rad/s; with ``batch_last`` (18, batch) from (2, batch)."""
+        L, dL1, dL2 = arm.geometry._lengths_and_gradient(q, batch_last)
+        if batch_last:
+            v = dL1 * qd[:1] + dL2 * qd[1:]  # eq. (4): v_MT = -R qd
+        else:
+            v = dL1 * qd[:, :1] + dL2 * qd[:, 1:]
+        k = arm.muscles.constants(q, batch_last)
+        length = (L - k.tendon_slack_length_m) / k.optimal_fiber_length_m
+        return torch.cat([length, v / k.max_fiber_velocity_mps], 0 if batch_last else -1)
 
 
 @dataclass(frozen=True)
@@ -64,9 +63,9 @@ class JointProprioception:
 
     size: int = field(default=4, init=False)
 
-    def sense(self, arm, q: torch.Tensor, qd: torch.Tensor) -> torch.Tensor:
-        """(batch, 4): ``(q, qd)``."""
-        return torch.cat([q, qd], -1)
+    def sense(self, arm, q: torch.Tensor, qd: torch.Tensor, batch_last: bool = False):
+        """(batch, 4): ``(q, qd)`` ((4, batch) with ``batch_last``)."""
+        return torch.cat([q, qd], 0 if batch_last else -1)
 
 
 _PROPRIOCEPTION = (MuscleProprioception, JointProprioception)
