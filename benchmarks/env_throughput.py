@@ -142,8 +142,14 @@ def main(argv: list[str] | None = None) -> int:
                 mn_txt = f"{theirs:11.4g}" if theirs else f"{'n/a':>11}"
                 print(f"{name:<6}{batch:>6}{path:>10}{sps[path]:>14.4g}{mn_txt}{ratio:>8.2f}")
                 rows.append(
-                    {"step": name, "batch": batch, "path": path, "ours_steps_per_s": sps[path],
-                     "motornet_steps_per_s": theirs, "ratio": ratio}  # fmt: skip
+                    {
+                        "step": name,
+                        "batch": batch,
+                        "path": path,
+                        "ours_steps_per_s": sps[path],
+                        "motornet_steps_per_s": theirs,
+                        "ratio": ratio,
+                    }  # fmt: skip
                 )
     print("\ngoal (issue 24): >= 5x MotorNet at batch 1 and at batch 1024")
     if args.json:

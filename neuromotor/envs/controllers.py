@@ -136,7 +136,7 @@ def train_policy(env, policy, config: PolicyTrainingConfig | None = None, progre
         loss.backward()
         torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.grad_clip)
         opt.step()
-        history.append(float(loss))
+        history.append(float(loss.detach()))
         bar.set_postfix(cost=f"{history[-1]:.3g}")
     return {
         "cost": history,

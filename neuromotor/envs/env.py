@@ -22,6 +22,7 @@ import torch
 
 from ..plant import Arm, ArmState
 from .dynamics import ForcedStepper, joint_torque_of_hand_force
+from .forces import StepLoad
 from .observation import DelayLine, ObservationModel, delay_steps
 from .tasks import RandomTargetReach, Trial
 
@@ -39,6 +40,8 @@ class ArmEnv:
         arm: the plant (``Arm()``: rigid tendons, 1 ms steps).
         observation: delays and noise (``ObservationModel()``: 20 ms and 70 ms).
         dt: control step, s (10 ms); a whole number of the arm's steps ``arm.dt``.
+        load: a ``StepLoad`` (hand force and joint torque from ``onset_s`` for ``duration_s``)
+            added to the task's own loads on every trial, or None.
         compile: run the plant steps of a control step as one compiled chunk (the plant's fast
             path; the first step of each batch size compiles).
         layout: the stepper's layout (None: batch-last from 16 samples on).
@@ -57,6 +60,7 @@ class ArmEnv:
         arm: Arm | None = None,
         observation: ObservationModel | None = None,
         dt: float = 0.01,
+        load: StepLoad | None = None,
         compile: bool = False,
         layout: str | None = None,
         dtype: torch.dtype = torch.float32,
@@ -79,7 +83,12 @@ class ArmEnv:
                 f"dt = {dt!r} s must be a whole multiple of the arm's step {self.arm.dt!r} s"
             )
         self.dt = float(dt)
-        self.d_p = delay_steps(self.observation.proprioception_delay_s, dt, "proprioception_delay_s")
+        if load is not None and not isinstance(load, StepLoad):
+            raise ValueError(f"load must be a StepLoad or None, got {load!r}")
+        self.load = load
+        self.d_p = delay_steps(
+            self.observation.proprioception_delay_s, dt, "proprioception_delay_s"
+        )
         self.d_v = delay_steps(self.observation.vision_delay_s, dt, "vision_delay_s")
         self.task = (RandomTargetReach() if task is None else task).bind(self.arm)
         self.n_steps = max(1, round(self.task.duration_s / dt))
@@ -147,14 +156,27 @@ class ArmEnv:
         tr, f = self.trial, self.dtype
         like = tr.start_q
         field = self.task.field
-        self._B = torch.zeros(2, 2, dtype=f, device=self.device) if field is None else (
-            field.matrix(like)
+        self._B = (
+            torch.zeros(2, 2, dtype=f, device=self.device)
+            if field is None
+            else (field.matrix(like))
         )
         self._gain = tr.field_on.to(f).unsqueeze(-1)
         k = torch.arange(self.n_steps, device=self.device).unsqueeze(-1)
         on = ((tr.load_on_step <= k) & (k < tr.load_off_step)).to(f).unsqueeze(-1)
         self._hand_load = on * tr.hand_load_N  # (n_steps, batch, 2)
         self._joint_load = on * tr.joint_load_Nm
+        if self.load is not None:  # the env's own step load, on every trial
+            L = self.load
+            t = k.to(torch.float64) * self.dt
+            extra = ((t >= L.onset_s - 1e-9) & (t < L.onset_s + L.duration_s - 1e-9)).to(f)
+            extra = extra.unsqueeze(-1)  # (n_steps, 1, 1)
+            self._hand_load = self._hand_load + extra * torch.tensor(
+                L.hand_force_N, dtype=f, device=self.device
+            )
+            self._joint_load = self._joint_load + extra * torch.tensor(
+                L.joint_torque_Nm, dtype=f, device=self.device
+            )
 
     def _observe(self, vision: torch.Tensor, prop: torch.Tensor) -> torch.Tensor:
         m = self.observation
@@ -178,7 +200,9 @@ class ArmEnv:
         B = self.trial.batch_size
         if not torch.is_tensor(action) or action.shape != (B, self.action_size):
             got = tuple(action.shape) if hasattr(action, "shape") else type(action).__name__
-            raise ValueError(f"action must be a tensor of shape ({B}, {self.action_size}), got {got}")
+            raise ValueError(
+                f"action must be a tensor of shape ({B}, {self.action_size}), got {got}"
+            )
         lo, hi = torch.aminmax(action.detach())
         if not (float(lo) >= 0.0 and float(hi) <= 1.0):  # NaN fails both
             raise ValueError(

@@ -20,23 +20,14 @@ __all__ = ["ViscousField", "StepLoad"]
 
 def _matrix(B) -> tuple[tuple[float, float], tuple[float, float]]:
     try:
-        rows = tuple(tuple(float(x) for x in row) for row in B)
-    except TypeError:
-        rows = ()
-    if len(rows) != 2 or any(len(r) != 2 for r in rows):
-        shape = tuple(torch.as_tensor(B).shape) if _is_array(B) else type(B).__name__
-        raise ValueError(f"B_Nspm must be a 2x2 matrix (N s/m), got shape {shape}")
-    if not all(math.isfinite(x) for r in rows for x in r):
-        raise ValueError(f"B_Nspm must be finite, got {rows}")
-    return rows
-
-
-def _is_array(x) -> bool:
-    try:
-        torch.as_tensor(x, dtype=torch.float64)
-        return True
+        t = torch.as_tensor(B, dtype=torch.float64)
     except (TypeError, ValueError, RuntimeError):
-        return False
+        raise ValueError(f"B_Nspm must be a 2x2 matrix (N s/m) of numbers, got {B!r}") from None
+    if t.shape != (2, 2):
+        raise ValueError(f"B_Nspm must be a 2x2 matrix (N s/m), got shape {tuple(t.shape)}")
+    if not bool(torch.isfinite(t).all()):
+        raise ValueError(f"B_Nspm must be finite, got {t.tolist()}")
+    return tuple(tuple(row) for row in t.tolist())
 
 
 @dataclass(frozen=True)
@@ -69,7 +60,11 @@ class ViscousField:
     def force(self, hand_velocity: torch.Tensor) -> torch.Tensor:
         """``F = B v``: (batch, 2) N for hand velocities (batch, 2), m/s."""
         if not torch.is_tensor(hand_velocity) or hand_velocity.shape[-1:] != (2,):
-            got = tuple(hand_velocity.shape) if torch.is_tensor(hand_velocity) else type(hand_velocity)
+            got = (
+                tuple(hand_velocity.shape)
+                if torch.is_tensor(hand_velocity)
+                else type(hand_velocity)
+            )
             raise ValueError(f"hand_velocity must have shape (batch, 2), got {got}")
         return hand_velocity @ self.matrix(hand_velocity).T
 

@@ -58,7 +58,9 @@ class GymArmEnv(gym.Env):
             seed = int(self.np_random.integers(2**31 - 1))
         opts = dict(options or {})
         if "batch_size" in opts and opts["batch_size"] != 1:
-            raise ValueError(f"GymArmEnv is one arm: batch_size must be 1, got {opts['batch_size']}")
+            raise ValueError(
+                f"GymArmEnv is one arm: batch_size must be 1, got {opts['batch_size']}"
+            )
         opts["batch_size"] = 1
         with torch.no_grad():
             obs, info = self.env.reset(seed=seed, options=opts)

@@ -29,7 +29,7 @@ from dataclasses import field as _field
 import torch
 
 from ..task import CenterOutTask
-from .forces import StepLoad, ViscousField
+from .forces import ViscousField
 
 __all__ = [
     "Trial",
@@ -323,10 +323,9 @@ class PostureHold(_Task):
         center: the posture (S, 50 and 90 deg).
         load_N: magnitude of the hand load, N (5); its direction is uniform per trial, or given
             by ``options={"direction_rad": (batch,)}``.
-        onset_s: when the load switches on, s (0.1).
+        onset_s: when the load switches on, s (0.1); it stays on to the end.
         duration_s: episode length, s (0.7).
-        joint_load: an additional step torque at the joints (``StepLoad.joint_torque_Nm``) with
-            the same onset, or None.
+        joint_load_Nm: a step torque at (shoulder, elbow) with the same onset, N m ((0, 0)).
         cost_weights: the per-step cost (the goal is the start throughout).
     """
 
@@ -334,7 +333,7 @@ class PostureHold(_Task):
     load_N: float = 5.0
     onset_s: float = 0.1
     duration_s: float = 0.7
-    joint_load: StepLoad | None = None
+    joint_load_Nm: tuple[float, float] = (0.0, 0.0)
     cost_weights: ReachCost = _field(default_factory=ReachCost)
     OPTIONS = ("direction_rad",)
 
@@ -344,8 +343,12 @@ class PostureHold(_Task):
             raise ValueError(f"load_N must be finite and >= 0, got {self.load_N!r}")
         if not (0 <= self.onset_s < self.duration_s):
             raise ValueError(f"onset_s must be in [0, duration_s), got {self.onset_s!r}")
-        if self.joint_load is not None and not isinstance(self.joint_load, StepLoad):
-            raise ValueError(f"joint_load must be a StepLoad or None, got {self.joint_load!r}")
+        tj = tuple(float(x) for x in self.joint_load_Nm)
+        if len(tj) != 2 or not all(math.isfinite(x) for x in tj):
+            raise ValueError(
+                f"joint_load_Nm must be two finite torques, got {self.joint_load_Nm!r}"
+            )
+        object.__setattr__(self, "joint_load_Nm", tj)
 
     n_inputs = 3
 
@@ -362,8 +365,7 @@ class PostureHold(_Task):
         dt = arm_dt(arm)
         on = torch.full((batch,), round(self.onset_s / dt), dtype=torch.long, device=device)
         off = torch.full((batch,), 2**31 - 1, dtype=torch.long, device=device)
-        tj = (0.0, 0.0) if self.joint_load is None else self.joint_load.joint_torque_Nm
-        joint = torch.tensor(tj, dtype=dtype, device=device).expand(batch, 2)
+        joint = torch.tensor(self.joint_load_Nm, dtype=dtype, device=device).expand(batch, 2)
         go = torch.full((batch,), NEVER, dtype=torch.long, device=device)
         load = (F.to(dtype=dtype, device=device), joint, on, off)
         return self._trial(q, p, p, go, load=load)
