@@ -21,6 +21,7 @@ from neuromotor.envs import (
     PaperCenterOut,
     PostureHold,
     RandomTargetReach,
+    ReachCost,
     StepLoad,
     ViscousField,
     curl_schedule,
@@ -125,8 +126,9 @@ def test_stepper_batch_last_equals_batch_first(batch):
     p, J = arm.kinematics.position_and_jacobian(s.q)
     v = (J @ s.qd.unsqueeze(-1)).squeeze(-1)
     B = torch.tensor([[0.0, 15.0], [-15.0, 0.0]], dtype=F64)
-    args = (s, u, v, J, B, torch.ones(batch, 1, dtype=F64), torch.ones(batch, 2, dtype=F64),
-            torch.ones(batch, 2, dtype=F64))  # fmt: skip
+    ones = torch.ones(batch, 2, dtype=F64)
+    w = torch.tensor([1.0, 0.1, 0.01], dtype=F64)
+    args = (s, u, v, J, B, ones[:, :1], ones, ones, 0.5 * ones, w)
     sense = MuscleProprioception().sense
     first = ForcedStepper(arm, 3, sense, layout="batch-first")(*args)
     last = ForcedStepper(arm, 3, sense, layout="batch-last")(*args)
@@ -404,15 +406,32 @@ def test_delayed_center_out_go_cue_and_catch_trials():
     targets = task.bind(env.arm).center.targets()
     d = (tr.target[:, None] - targets[None]).norm(dim=-1).min(-1).values
     assert float(d.max()) < 1e-6  # every target is one of the 8
+    sched = env._schedule
     k = int(tr.go_step[~catch][0])
     i = int((~catch).nonzero()[0])
-    cue = [float(task.inputs(tr, j)[i, 2]) for j in (k - 1, k, k + 1)]
-    assert cue == [0.0, 1.0, 1.0]
-    torch.testing.assert_close(tr.goal(k - 1)[i], tr.start_hand[i])
-    torch.testing.assert_close(tr.goal(k)[i], tr.target[i])
+    assert sched.inputs[k - 1 : k + 2, i, 2].tolist() == [0.0, 1.0, 1.0]
+    torch.testing.assert_close(sched.goal[k - 1, i], tr.start_hand[i])
+    torch.testing.assert_close(sched.goal[k, i], tr.target[i])
     j = int(catch.nonzero()[0])
-    torch.testing.assert_close(tr.goal(env.n_steps)[j], tr.start_hand[j])
-    assert float(task.inputs(tr, env.n_steps)[j, 2]) == 0.0
+    torch.testing.assert_close(sched.goal[:, j], tr.start_hand[j].expand(env.n_steps + 1, 2))
+    assert float(sched.inputs[:, j, 2].abs().max()) == 0.0
+    rel = (tr.target - tr.start_hand) / task.center.radius_m
+    torch.testing.assert_close(sched.inputs[5, :, :2], rel)
+
+
+def test_reach_cost_of_a_step():
+    """The env's cost: w_p ||p - goal||^2 + w_u mean(u^2), plus gamma2 ||v||^2 on the last."""
+    w = ReachCost(position=2.0, effort=0.1, final_speed_s2=0.3)
+    env = ArmEnv(RandomTargetReach(duration_s=0.03, cost_weights=w), observation=QUIET, dtype=F64)
+    _, info = env.reset(seed=0, options={"batch_size": 3})
+    target = info["trial"].target
+    u = torch.full((3, 9), 0.2, dtype=F64)
+    for _ in range(env.n_steps):
+        _, cost, _, last, si = env.step(u)
+        want = 2.0 * (si["hand"] - target).square().sum(-1) + 0.1 * 0.04
+        if last:
+            want = want + 0.3 * si["hand_velocity"].square().sum(-1)
+        torch.testing.assert_close(cost, want)
 
 
 def test_random_targets_are_uniform_on_the_disk():

@@ -23,6 +23,7 @@ import torch
 from ..plant import _basis, _batch_last
 from ..plant.arm import Arm, ArmState, _input_guards_only
 from ..plant.compile_cache import use_persistent_cache
+from .tasks import step_cost
 
 __all__ = ["forced_derivative", "forced_step", "ForcedStepper", "joint_torque_of_hand_force"]
 
@@ -138,6 +139,7 @@ class ForcedStepper:
         tau_ext = J(q)^T F + tau_load        (held over the control step)
         n_steps x forced_step(arm, ., u, tau_ext)
         p, J = kinematics(q'), v = J qd', s = sense(arm, q', qd')
+        cost = tasks.step_cost(p, v, u, goal, weights)
 
     eagerly, or as one ``torch.compile``'d function (TorchInductor; the kernels cached between
     processes as the arm's, ``Arm.compile``'s guard filter), which removes eager mode's
@@ -171,7 +173,7 @@ class ForcedStepper:
     def _function(self, last: bool):
         arm, n, sense = self.arm, self.n_steps, self.sense
 
-        def transition(q, qd, a, l_m, u, v, J, B, gain, hand_load, joint_load):
+        def transition(q, qd, a, l_m, u, v, J, B, gain, hand_load, joint_load, goal, weights):
             F = gain * (v @ B.T) + hand_load  # the field F = B v (gain 0 or 1), a hand load
             tau_ext = joint_torque_of_hand_force(J, F) + joint_load
             s = ArmState(q, qd, a, l_m)
@@ -180,7 +182,8 @@ class ForcedStepper:
                     s = forced_step(arm, s, u, tau_ext, False)
                 p, J = arm.kinematics.position_and_jacobian(s.q)
                 v = (J @ s.qd.unsqueeze(-1)).squeeze(-1)
-                return (*_fields(s), p, v, J, sense(arm, s.q, s.qd))
+                cost = step_cost(p, v, u, goal, weights)
+                return (*_fields(s), p, v, J, sense(arm, s.q, s.qd), cost)
             # batch-last: the plant steps, the hand and the senses on (features, batch) tensors
             s, u, tau_ext = ArmState(*(_t(x) for x in _fields(s))), _t(u), _t(tau_ext)
             for _ in range(n):
@@ -189,7 +192,9 @@ class ForcedStepper:
             v = J1 * s.qd[:1] + J2 * s.qd[1:]  # v = J qd
             prop = sense(arm, s.q, s.qd, batch_last=True)
             J = torch.stack([J1.T, J2.T], -1)  # (batch, 2, 2): J[b, i, j] = dp_i / dq_j
-            return (*(_t(x) for x in _fields(s)), _t(p), _t(v), J, _t(prop))
+            p, v, u = _t(p), _t(v), _t(u)
+            cost = step_cost(p, v, u, goal, weights)
+            return (*(_t(x) for x in _fields(s)), p, v, J, _t(prop), cost)
 
         return transition
 
@@ -204,7 +209,7 @@ class ForcedStepper:
             self._fns[last] = (fast, fn)
         return self._fns[last]
 
-    def __call__(self, state: ArmState, u, v, J, B, gain, hand_load, joint_load):
+    def __call__(self, state: ArmState, u, v, J, B, gain, hand_load, joint_load, goal, weights):
         """Advance ``state`` (batch B') by ``n_steps * arm.dt``.
 
         Args:
@@ -213,16 +218,19 @@ class ForcedStepper:
             v, J: (B', 2) hand velocity (m/s) and (B', 2, 2) hand Jacobian at ``state``.
             B: (2, 2) field matrix, N s/m; gain: (B', 1) 1 where the field acts, else 0.
             hand_load: (B', 2) N; joint_load: (B', 2) N m.
+            goal: (B', 2) the step's goal, m; weights: (3,) its cost weights
+                (``tasks.Schedule``).
 
         Returns:
-            (new ArmState, p (B', 2), v (B', 2), J (B', 2, 2), proprioception (B', n)).
+            (new ArmState, p (B', 2), v (B', 2), J (B', 2, 2), proprioception (B', n),
+            the step's cost (B',) by ``tasks.step_cost``).
         """
         if self.layout is None:
             last = state.batch_size >= Arm.EAGER_BATCH_LAST_MIN and _batch_last.supports(self.arm)
         else:
             last = self.layout == "batch-last"
         fast, eager = self._runner(last)
-        args = (*_fields(state), u, v, J, B, gain, hand_load, joint_load)
+        args = (*_fields(state), u, v, J, B, gain, hand_load, joint_load, goal, weights)
         try:
             out = fast(*args)
         except Exception as exc:  # noqa: BLE001 - any compiler failure falls back

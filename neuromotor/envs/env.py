@@ -108,7 +108,6 @@ class ArmEnv:
         self._noise_gen = torch.Generator(device=self.device)
         self._gen.manual_seed(0)
         self._noise_gen.manual_seed(1)
-        self._std = {}
 
     # ------------------------------------------------------------------ episode
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -142,11 +141,13 @@ class ArmEnv:
             self.state = self.arm.rest_state(q0, a0)
         self.k = 0
         self._prepare_loads()
+        self._schedule = self.task.schedule(self.trial, self.n_steps)
         p, J = self.arm.kinematics.position_and_jacobian(self.state.q)
         self._hand = (p, (J @ self.state.qd.unsqueeze(-1)).squeeze(-1), J)
         prop = self.observation.proprioception.sense(self.arm, self.state.q, self.state.qd)
         self._vision = DelayLine(self.d_v)
         self._prop = DelayLine(self.d_p)
+        self._noise = None
         obs = self._observe(self._vision.fill(p), self._prop.fill(prop))
         return obs, {"trial": self.trial, "hand": p}
 
@@ -178,23 +179,31 @@ class ArmEnv:
                 L.joint_torque_Nm, dtype=f, device=self.device
             )
 
+    NOISE_BLOCK = 64
+    """Control steps of sensory noise drawn at once (one ``randn`` per block, not per step)."""
+
     def _observe(self, vision: torch.Tensor, prop: torch.Tensor) -> torch.Tensor:
+        """``[inputs_k, vision, proprioception] + noise`` (the noise is zero on the inputs)."""
+        obs = torch.cat([self._schedule.inputs[self.k], vision, prop], -1)
         m = self.observation
-        senses = torch.cat([vision, prop], -1)
-        if not self._deterministic and (m.vision_noise_m > 0 or m.proprioception_noise > 0):
-            std = self._std.get((senses.dtype, senses.device))
-            if std is None:
-                std = torch.tensor(
-                    [m.vision_noise_m] * 2 + [m.proprioception_noise] * prop.shape[-1],
-                    dtype=senses.dtype,
-                    device=senses.device,
-                )
-                self._std[senses.dtype, senses.device] = std
-            noise = torch.randn(
-                senses.shape, generator=self._noise_gen, dtype=senses.dtype, device=senses.device
+        if self._deterministic or (m.vision_noise_m == 0 and m.proprioception_noise == 0):
+            return obs
+        j = self.k % self.NOISE_BLOCK
+        if self._noise is None or j == 0:
+            n_in = self.task.n_inputs
+            std = torch.tensor(
+                [0.0] * n_in + [m.vision_noise_m] * 2 + [m.proprioception_noise] * prop.shape[-1],
+                dtype=obs.dtype,
+                device=obs.device,
             )
-            senses = torch.addcmul(senses, noise, std)
-        return torch.cat([self.task.inputs(self.trial, self.k), senses], -1)
+            draw = torch.randn(
+                (self.NOISE_BLOCK, *obs.shape),
+                generator=self._noise_gen,
+                dtype=obs.dtype,
+                device=obs.device,
+            )
+            self._noise = draw * std
+        return obs + self._noise[j]
 
     def _check_action(self, action) -> torch.Tensor:
         B = self.trial.batch_size
@@ -233,13 +242,21 @@ class ArmEnv:
             raise ValueError(f"the episode is over ({self.n_steps} steps): call reset()")
         u = self._check_action(action)
         p, v, J = self._hand
-        k = self.k
-        self.state, p, v, J, prop = self.stepper(
-            self.state, u, v, J, self._B, self._gain, self._hand_load[k], self._joint_load[k]
+        k, sched = self.k, self._schedule
+        self.state, p, v, J, prop, cost = self.stepper(
+            self.state,
+            u,
+            v,
+            J,
+            self._B,
+            self._gain,
+            self._hand_load[k],
+            self._joint_load[k],
+            sched.goal[k + 1],
+            sched.weights[k + 1],
         )
         self.k += 1
         self._hand = (p, v, J)
         obs = self._observe(self._vision.push(p), self._prop.push(prop))
         last = self.k == self.n_steps
-        cost = self.task.cost(self.trial, self.k, p, v, u, last)
         return obs, cost, False, last, {"hand": p, "hand_velocity": v}

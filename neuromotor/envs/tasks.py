@@ -8,8 +8,8 @@ A task is a frozen dataclass with
 - ``bind(arm)``: the task checked against the plant (start posture and every target inside the
   workspace, through :class:`~neuromotor.task.CenterOutTask`'s workspace check);
 - ``sample(arm, batch, generator, dtype, device, options) -> Trial``: a batch of trials;
-- ``inputs(trial, k)``: (batch, n_inputs) task inputs at control step k;
-- ``cost(trial, k, p, v, u, last)``: (batch,) cost of step k.
+- ``schedule(trial, n_steps) -> Schedule``: the task inputs, goals and cost weights of every
+  control step, built once per episode.
 
 The cost of a step is ``w_p ||p - g_k||^2 + w_u mean(u^2)`` (m^2), plus eq. (32)'s
 ``gamma2 ||v||^2`` on the last step, with ``g_k`` the goal at step k: the start before the go
@@ -33,6 +33,8 @@ from .forces import ViscousField
 
 __all__ = [
     "Trial",
+    "Schedule",
+    "step_cost",
     "ReachCost",
     "RandomTargetReach",
     "DelayedCenterOut",
@@ -80,6 +82,33 @@ class Trial:
         """(batch, 2) goal of step k: the target from the go cue on, else the start, m."""
         go = (self.go_step <= k).unsqueeze(-1)
         return torch.where(go, self.target, self.start_hand)
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """An episode's inputs and cost terms for every control step k = 0..n, built at reset.
+
+    The cost of step k (k >= 1, after the step's action) is
+    ``weights[k, 0] ||p_k - goal[k]||^2 + weights[k, 1] ||v_k||^2 + weights[k, 2] mean(u_k^2)``.
+
+    Attributes:
+        inputs: (n + 1, batch, n_inputs) the task's part of the observation at each step.
+        goal: (n + 1, batch, 2) goal hand position of each step, m.
+        weights: (n + 1, 3) position (1), speed (s^2) and effort (m^2) weights of each step.
+    """
+
+    inputs: torch.Tensor
+    goal: torch.Tensor
+    weights: torch.Tensor
+
+
+def step_cost(p, v, u, goal, weights) -> torch.Tensor:
+    """(batch,) cost of one step from its :class:`Schedule` row (see there), m^2."""
+    return (
+        weights[0] * (p - goal).square().sum(-1)
+        + weights[1] * v.square().sum(-1)  # eq. (32)'s speed term where set
+        + weights[2] * u.square().mean(-1)
+    )
 
 
 @dataclass(frozen=True)
@@ -147,20 +176,28 @@ class _Task:
         hand, joint, on, off = (z2, z2, never, never) if load is None else load
         return Trial(q, p, target, go_step, catch, field_on, hand, joint, on, off)
 
-    def inputs(self, trial: Trial, k: int) -> torch.Tensor:
-        """(batch, 3): ``(target - start) / radius`` (shown from the start) and the go cue
-        (1 from the go step on, 0 before and on catch trials)."""
-        rel = (trial.target - trial.start_hand) / self.center.radius_m
-        go = (trial.go_step <= k).to(rel.dtype).unsqueeze(-1)
-        return torch.cat([rel, go], -1)
+    def schedule(self, trial: Trial, n_steps: int) -> Schedule:
+        """Inputs, goals and weights of steps 0..n_steps.
 
-    def cost(self, trial, k, p, v, u, last: bool) -> torch.Tensor:
-        """(batch,) cost of step k (module docstring), m^2."""
+        Inputs: ``(target - start) / radius`` (shown from the start) and the go cue (1 from the
+        go step on, 0 before it and throughout a catch trial). Goals: ``Trial.goal``. Weights:
+        ``cost_weights.position`` and ``.effort`` on every step after the first action, eq.
+        (32)'s ``final_speed_s2`` on the last.
+        """
+        k = torch.arange(n_steps + 1, device=trial.go_step.device).unsqueeze(-1)
+        go = trial.go_step.unsqueeze(0) <= k  # (n + 1, batch)
+        rel = (trial.target - trial.start_hand) / self.center.radius_m
+        rel = rel.unsqueeze(0).expand(n_steps + 1, -1, -1)
+        inputs = torch.cat([rel, go.to(rel.dtype).unsqueeze(-1)], -1)
+        goal = torch.where(
+            go.unsqueeze(-1), trial.target.unsqueeze(0), trial.start_hand.unsqueeze(0)
+        )
         w = self.cost_weights
-        c = w.position * (p - trial.goal(k)).square().sum(-1) + w.effort * u.square().mean(-1)
-        if last:
-            c = c + w.final_speed_s2 * v.square().sum(-1)  # eq. (32)'s speed term
-        return c
+        weights = torch.zeros(n_steps + 1, 3, dtype=rel.dtype, device=rel.device)
+        weights[1:, 0] = w.position
+        weights[1:, 2] = w.effort
+        weights[-1, 1] = w.final_speed_s2
+        return Schedule(inputs, goal, weights)
 
 
 def _uniform_disk(n, radius, generator, dtype, device):
@@ -408,8 +445,12 @@ class PaperCenterOut(_Task):
         go = torch.zeros(batch, dtype=torch.long, device=device)
         return self._trial(q, p, targets[idx.to(device)], go)
 
-    def cost(self, trial, k, p, v, u, last: bool) -> torch.Tensor:
-        """Eq. (32) on the last step (``CenterOutTask.loss``), zero before."""
-        if not last:
-            return torch.zeros(p.shape[0], dtype=p.dtype, device=p.device)
-        return self.center.loss(p, v, trial.target)
+    def schedule(self, trial: Trial, n_steps: int) -> Schedule:
+        """Eq. (32) on the last step only: ``gamma1 ||p - target||^2 + gamma2 ||v||^2`` with the
+        ``CenterOutTask``'s weights (``task.loss``), no cost before; inputs ``task.input``."""
+        sched = super().schedule(trial, n_steps)
+        goal = trial.target.unsqueeze(0).expand_as(sched.goal)
+        weights = torch.zeros_like(sched.weights)
+        weights[-1, 0] = self.center.gamma1
+        weights[-1, 1] = self.center.gamma2_s2
+        return Schedule(sched.inputs, goal, weights)
