@@ -485,3 +485,27 @@ def test_gru_policy_learns_by_bptt_through_the_env():
     after = evaluate()
     assert len(out["cost"]) == 12 and out["seconds"] > 0
     assert after < 0.85 * before, (before, after)
+
+
+# ------------------------------------------------------------------ measures
+def test_perpendicular_deviation_of_a_half_circle_is_its_radius_with_its_side():
+    from neuromotor.envs.train import perpendicular_deviation
+
+    th = torch.linspace(0, math.pi, 101, dtype=F64)
+    start = torch.tensor([[0.0, 0.0], [0.0, 0.0]], dtype=F64)
+    target = torch.tensor([[0.2, 0.0], [0.2, 0.0]], dtype=F64)
+    left = torch.stack([0.1 - 0.1 * th.cos(), 0.1 * th.sin()], -1)  # bulges to +y: the left
+    hands = torch.stack([left, left * torch.tensor([1.0, -1.0], dtype=F64)], 1)
+    d = perpendicular_deviation(hands, start, target)
+    torch.testing.assert_close(d, torch.tensor([0.1, -0.1], dtype=F64))
+
+
+def test_return_time_after_a_load():
+    from neuromotor.envs.train import return_time
+
+    dist = torch.tensor(
+        [[0.0, 0.0, 0.0], [0.001, 0.01, 0.0], [0.002, 0.008, 0.02], [0.001, 0.004, 0.03]],
+        dtype=F64,
+    )  # steps 0..3, onset at step 1, dt 0.1 s
+    t = return_time(dist, onset=1, dt=0.1)
+    assert t[0] == 0.0 and abs(float(t[1]) - 0.2) < 1e-12 and math.isinf(float(t[2]))
