@@ -59,6 +59,7 @@ nav:
       - Fault tolerance (Fig. 12): experiments/fault_tolerance.md
       - Human-like reaches: human_like.md
       - Results of a full run: results.md
+  - Environments for feedback control: envs.md
   - Performance: performance.md
   - Sweeps, Ray and GPUs: scaling.md
   - Deviations from the paper: deviations.md
