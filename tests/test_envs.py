@@ -509,3 +509,21 @@ def test_return_time_after_a_load():
     )  # steps 0..3, onset at step 1, dt 0.1 s
     t = return_time(dist, onset=1, dt=0.1)
     assert t[0] == 0.0 and abs(float(t[1]) - 0.2) < 1e-12 and math.isinf(float(t[2]))
+
+
+def test_policy_saves_and_loads(tmp_path):
+    from neuromotor.envs.controllers import load_policy, save_policy
+
+    torch.manual_seed(1)
+    policy = GRUPolicy(23, hidden_size=8)
+    save_policy(tmp_path / "run", policy, {"task": "posture"})
+    loaded, meta = load_policy(tmp_path / "run")
+    obs, h = torch.randn(3, 23), torch.randn(3, 8)
+    torch.testing.assert_close(loaded(obs, h)[0], policy(obs, h)[0], rtol=0, atol=0)
+    assert meta == {"task": "posture"}
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "checkpoint.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt"):
+        load_policy(tmp_path / "bad")
+    with pytest.raises(ValueError, match="no policy checkpoint"):
+        load_policy(tmp_path / "none")

@@ -11,11 +11,24 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 from torch import nn
 
-__all__ = ["GRUPolicy", "PolicyTrainingConfig", "rollout_policy", "train_policy"]
+__all__ = [
+    "GRUPolicy",
+    "PolicyTrainingConfig",
+    "rollout_policy",
+    "train_policy",
+    "save_policy",
+    "load_policy",
+]
+
+CHECKPOINT = "checkpoint.pt"
+"""The file of a saved policy in its directory (as a training run's ``checkpoint.pt``)."""
+
+_FORMAT = "neuromotor-env-policy-1"
 
 
 class GRUPolicy(nn.Module):
@@ -50,6 +63,15 @@ class GRUPolicy(nn.Module):
         with torch.no_grad():
             self.readout.weight.mul_(0.1)
             self.readout.bias.fill_(float(action_bias))
+
+    @property
+    def sizes(self) -> dict:
+        """The constructor's sizes: ``observation_size``, ``action_size``, ``hidden_size``."""
+        return {
+            "observation_size": self.cell.input_size,
+            "action_size": self.readout.out_features,
+            "hidden_size": self.hidden_size,
+        }
 
     def initial_state(self, batch: int, like: torch.Tensor) -> torch.Tensor:
         """(batch, hidden_size) zeros."""
@@ -143,3 +165,45 @@ def train_policy(env, policy, config: PolicyTrainingConfig | None = None, progre
         "seconds": time.perf_counter() - t0,
         "threads": torch.get_num_threads(),
     }
+
+
+def save_policy(out_dir, policy: GRUPolicy, metadata: dict | None = None) -> Path:
+    """Save ``policy`` to ``out_dir/checkpoint.pt`` (weights, sizes, JSON-able ``metadata``),
+    written to a temporary file and moved into place, as training runs save theirs."""
+    if not isinstance(policy, GRUPolicy):
+        raise ValueError(f"policy must be a GRUPolicy, got {type(policy).__name__}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt = {
+        "format": _FORMAT,
+        "sizes": policy.sizes,
+        "state_dict": {k: v.detach().cpu() for k, v in policy.state_dict().items()},
+        "metadata": dict(metadata or {}),
+    }
+    tmp = out / (CHECKPOINT + ".tmp")
+    torch.save(ckpt, tmp)
+    tmp.replace(out / CHECKPOINT)
+    return out / CHECKPOINT
+
+
+def load_policy(out_dir, device=None) -> tuple[GRUPolicy, dict]:
+    """The policy saved by :func:`save_policy` in ``out_dir`` and its metadata.
+
+    Raises:
+        ValueError: no checkpoint, a corrupt one, or one of another format.
+    """
+    path = Path(out_dir) / CHECKPOINT
+    if not path.is_file():
+        raise ValueError(f"no policy checkpoint at {str(path)!r}")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure means a corrupt file
+        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise ValueError(
+            f"policy checkpoint {str(path)!r} is corrupt or unreadable: {first}"
+        ) from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != _FORMAT:
+        raise ValueError(f"{str(path)!r} is not a neuromotor env policy checkpoint ({_FORMAT})")
+    policy = GRUPolicy(**ckpt["sizes"])
+    policy.load_state_dict(ckpt["state_dict"])
+    return policy.to(device or "cpu"), ckpt["metadata"]

@@ -215,11 +215,14 @@ class ForcedStepper:
         Args:
             state: the arm's state.
             u: (B', 9) excitations, held.
-            v, J: (B', 2) hand velocity (m/s) and (B', 2, 2) hand Jacobian at ``state``.
-            B: (2, 2) field matrix, N s/m; gain: (B', 1) 1 where the field acts, else 0.
-            hand_load: (B', 2) N; joint_load: (B', 2) N m.
-            goal: (B', 2) the step's goal, m; weights: (3,) its cost weights
-                (``tasks.Schedule``).
+            v: (B', 2) hand velocity at ``state``, m/s.
+            J: (B', 2, 2) hand Jacobian at ``state``, m/rad.
+            B: (2, 2) field matrix, N s/m.
+            gain: (B', 1) 1 where the field acts, else 0.
+            hand_load: (B', 2) force at the hand, N.
+            joint_load: (B', 2) torque at the joints, N m.
+            goal: (B', 2) the step's goal, m.
+            weights: (3,) the step's cost weights (``tasks.Schedule``).
 
         Returns:
             (new ArmState, p (B', 2), v (B', 2), J (B', 2, 2), proprioception (B', n),

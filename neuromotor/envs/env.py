@@ -45,7 +45,8 @@ class ArmEnv:
         compile: run the plant steps of a control step as one compiled chunk (the plant's fast
             path; the first step of each batch size compiles).
         layout: the stepper's layout (None: batch-last from 16 samples on).
-        dtype, device: of every tensor (float32, CPU by default).
+        dtype: of every tensor (float32 by default).
+        device: where every tensor lives (the CPU by default).
 
     Attributes:
         n_steps: control steps per episode (``task.duration_s / dt``).

@@ -21,7 +21,13 @@ import time
 
 import torch
 
-from .controllers import GRUPolicy, PolicyTrainingConfig, rollout_policy, train_policy
+from .controllers import (
+    GRUPolicy,
+    PolicyTrainingConfig,
+    rollout_policy,
+    save_policy,
+    train_policy,
+)
 from .env import ArmEnv
 from .observation import ObservationModel
 from .tasks import CurlFieldReach, DelayedCenterOut, PaperCenterOut, PostureHold, RandomTargetReach
@@ -50,7 +56,8 @@ def perpendicular_deviation(hands: torch.Tensor, start: torch.Tensor, target: to
 
     Args:
         hands: (T, batch, 2) hand positions, m.
-        start, target: (batch, 2), m.
+        start: (batch, 2) start positions, m.
+        target: (batch, 2) target positions, m.
 
     Returns:
         (batch,) the signed perpendicular distance where its magnitude is largest (positive to
@@ -164,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--curl-updates", type=int, default=30)
-    p.add_argument("--save", metavar="PATH", help="save the policy (state dict and settings)")
+    p.add_argument("--save", metavar="DIR", help="save the policy to DIR/checkpoint.pt")
     p.add_argument("--json", metavar="PATH", help="write the measures as JSON")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -182,7 +189,7 @@ def main(argv: list[str] | None = None) -> int:
         result["curl"] = curl_adaptation(env, policy, updates=args.curl_updates)
     print(json.dumps(result, indent=2))
     if args.save:
-        torch.save({"state_dict": policy.state_dict(), "settings": vars(args)}, args.save)
+        save_policy(args.save, policy, {"settings": vars(args), "measures": result})
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({**result, "cost": out["cost"]}, fh, indent=2)
