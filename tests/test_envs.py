@@ -130,11 +130,15 @@ def test_stepper_batch_last_equals_batch_first(batch):
     w = torch.tensor([1.0, 0.1, 0.01], dtype=F64)
     args = (s, u, v, J, B, ones[:, :1], ones, ones, 0.5 * ones, w)
     sense = MuscleProprioception().sense
-    first = ForcedStepper(arm, 3, sense, layout="batch-first")(*args)
-    last = ForcedStepper(arm, 3, sense, layout="batch-last")(*args)
+    first_stepper = ForcedStepper(arm, 3, sense, layout="batch-first")
+    last_stepper = ForcedStepper(arm, 3, sense, layout="batch-last")
+    first = first_stepper(*args, first_stepper.geometry(s.q))
+    last = last_stepper(*args, last_stepper.geometry(s.q))
     torch.testing.assert_close(last[0].q, first[0].q, rtol=1e-10, atol=1e-12)
-    for a, b in zip(first[1:], last[1:], strict=True):
+    for a, b in zip(first[1:-1], last[1:-1], strict=True):
         torch.testing.assert_close(b, a, rtol=1e-10, atol=1e-10)
+    for a, b in zip(first[-1], last[-1], strict=True):  # the geometry at the end, transposed
+        torch.testing.assert_close(b.T, a, rtol=1e-10, atol=1e-10)
 
 
 # ------------------------------------------------------------------ forces
@@ -527,3 +531,19 @@ def test_policy_saves_and_loads(tmp_path):
         load_policy(tmp_path / "bad")
     with pytest.raises(ValueError, match="no policy checkpoint"):
         load_policy(tmp_path / "none")
+
+
+@pytest.mark.parametrize("batch", [2, 20])
+def test_env_without_forces_follows_the_arms_rollout(batch):
+    """Null field and no load: the env's states are the plant's own rollout, plant step for
+    plant step (batch-first and, from 16 samples, batch-last; the geometry carried over)."""
+    env = ArmEnv(CurlFieldReach(duration_s=0.04), observation=QUIET, dt=0.002, dtype=F64)
+    env.reset(seed=0, options={"batch_size": batch, "field": False})
+    s0 = env.state
+    g = torch.Generator().manual_seed(9)
+    u = torch.rand(env.n_steps, batch, 9, generator=g, dtype=F64)
+    for k in range(env.n_steps):
+        env.step(u[k])
+    want = env.arm.rollout(s0, u.repeat_interleave(2, 0), record=True).final_state
+    torch.testing.assert_close(env.state.q, want.q, rtol=1e-10, atol=1e-12)
+    torch.testing.assert_close(env.state.qd, want.qd, rtol=1e-10, atol=1e-10)

@@ -42,7 +42,12 @@ def joint_torque_of_hand_force(J: torch.Tensor, F: torch.Tensor) -> torch.Tensor
 
 
 def forced_derivative(
-    arm: Arm, state: ArmState, u: torch.Tensor, tau_ext: torch.Tensor, batch_last: bool = False
+    arm: Arm,
+    state: ArmState,
+    u: torch.Tensor,
+    tau_ext: torch.Tensor,
+    batch_last: bool = False,
+    geometry: tuple | None = None,
 ):
     """Time derivative of (q, qd, activation) under excitations ``u`` and torques ``tau_ext``.
 
@@ -55,13 +60,16 @@ def forced_derivative(
         u: (batch, 9) excitations in [0, 1].
         tau_ext: (batch, 2) external joint torques, N m.
         batch_last: the layout of every tensor.
+        geometry: ``arm.geometry._lengths_and_gradient(state.q)`` if already computed.
 
     Returns:
         (derivative ``ArmState``, the step's musculotendon lengths (batch, 9), m).
     """
     q, qd, a = state.q, state.qd, state.activation
     muscles = _batch_last.LaneMuscles(arm.muscles) if batch_last else arm.muscles
-    L_mt, dL1, dL2 = arm.geometry._lengths_and_gradient(q, batch_last)  # R = -dL/dq
+    if geometry is None:
+        geometry = arm.geometry._lengths_and_gradient(q, batch_last)
+    L_mt, dL1, dL2 = geometry  # R = -dL/dq
     if batch_last:
         dL = torch.stack([dL1, dL2])
         v_mt = (dL * qd.unsqueeze(1)).sum(0)  # eq. (4)
@@ -79,15 +87,22 @@ def forced_derivative(
 
 
 def forced_step(
-    arm: Arm, state: ArmState, u: torch.Tensor, tau_ext: torch.Tensor, batch_last: bool = False
+    arm: Arm,
+    state: ArmState,
+    u: torch.Tensor,
+    tau_ext: torch.Tensor,
+    batch_last: bool = False,
+    geometry: tuple | None = None,
 ) -> ArmState:
     """One plant step of ``arm.dt`` (its sub-steps, its integrator, its tendon's fibre update)
-    with ``u`` and ``tau_ext`` held; ``Arm.step`` when ``tau_ext`` is zero."""
+    with ``u`` and ``tau_ext`` held; ``Arm.step`` when ``tau_ext`` is zero. ``geometry``, the
+    musculotendon geometry at ``state`` if already known, spares its evaluation there."""
     h = arm.dt / arm.substeps
     for _ in range(arm.substeps):
+        start = state
 
-        def f(s):
-            return forced_derivative(arm, s, u, tau_ext, batch_last)
+        def f(s, start=start, known=geometry):
+            return forced_derivative(arm, s, u, tau_ext, batch_last, known if s is start else None)
 
         nxt, L_now = arm.integrator.step(f, state, h)
         if arm.tendon.has_state:  # the compliant fibre: the tendon's own update, as Arm._step
@@ -97,7 +112,7 @@ def forced_step(
                 muscles, state.activation, state.fiber_length, L_now, (L_next - L_now) / h, h
             )
             nxt = nxt.replace(fiber_length=l_m)
-        state = nxt
+        state, geometry = nxt, None
     return state
 
 
@@ -138,7 +153,7 @@ class ForcedStepper:
         F = g (B v) + F_load                 (field at the hand, eq. F = B v, and a hand load)
         tau_ext = J(q)^T F + tau_load        (held over the control step)
         n_steps x forced_step(arm, ., u, tau_ext)
-        p, J = kinematics(q'), v = J qd', s = sense(arm, q', qd')
+        G = geometry(q'), p, J = kinematics(q'), v = J qd', s = sense(arm, q', qd', G)
         cost = tasks.step_cost(p, v, u, goal, weights)
 
     eagerly, or as one ``torch.compile``'d function (TorchInductor; the kernels cached between
@@ -173,28 +188,28 @@ class ForcedStepper:
     def _function(self, last: bool):
         arm, n, sense = self.arm, self.n_steps, self.sense
 
-        def transition(q, qd, a, l_m, u, v, J, B, gain, hand_load, joint_load, goal, weights):
+        def transition(q, qd, a, l_m, u, v, J, B, gain, hand_load, joint_load, goal, weights, G):
             F = gain * (v @ B.T) + hand_load  # the field F = B v (gain 0 or 1), a hand load
             tau_ext = joint_torque_of_hand_force(J, F) + joint_load
             s = ArmState(q, qd, a, l_m)
-            if not last:
-                for _ in range(n):
-                    s = forced_step(arm, s, u, tau_ext, False)
+            if last:  # the plant steps, the hand and the senses on (features, batch) tensors
+                s, u_s, tau_ext = ArmState(*(_t(x) for x in _fields(s))), _t(u), _t(tau_ext)
+            else:
+                u_s = u
+            for i in range(n):  # the start's geometry is known: the last call's end
+                s = forced_step(arm, s, u_s, tau_ext, last, G if i == 0 else None)
+            G = arm.geometry._lengths_and_gradient(s.q, last)
+            prop = sense(arm, s.q, s.qd, batch_last=last, geometry=G)
+            if last:
+                p, J1, J2 = hand_batch_last(arm.kinematics, s.q)
+                v = J1 * s.qd[:1] + J2 * s.qd[1:]  # v = J qd
+                J = torch.stack([J1.T, J2.T], -1)  # (batch, 2, 2): J[b, i, j] = dp_i / dq_j
+                s, p, v, prop = ArmState(*(_t(x) for x in _fields(s))), _t(p), _t(v), _t(prop)
+            else:
                 p, J = arm.kinematics.position_and_jacobian(s.q)
                 v = (J @ s.qd.unsqueeze(-1)).squeeze(-1)
-                cost = step_cost(p, v, u, goal, weights)
-                return (*_fields(s), p, v, J, sense(arm, s.q, s.qd), cost)
-            # batch-last: the plant steps, the hand and the senses on (features, batch) tensors
-            s, u, tau_ext = ArmState(*(_t(x) for x in _fields(s))), _t(u), _t(tau_ext)
-            for _ in range(n):
-                s = forced_step(arm, s, u, tau_ext, True)
-            p, J1, J2 = hand_batch_last(arm.kinematics, s.q)
-            v = J1 * s.qd[:1] + J2 * s.qd[1:]  # v = J qd
-            prop = sense(arm, s.q, s.qd, batch_last=True)
-            J = torch.stack([J1.T, J2.T], -1)  # (batch, 2, 2): J[b, i, j] = dp_i / dq_j
-            p, v, u = _t(p), _t(v), _t(u)
             cost = step_cost(p, v, u, goal, weights)
-            return (*(_t(x) for x in _fields(s)), p, v, J, _t(prop), cost)
+            return (*_fields(s), p, v, J, prop, cost, G)
 
         return transition
 
@@ -209,7 +224,19 @@ class ForcedStepper:
             self._fns[last] = (fast, fn)
         return self._fns[last]
 
-    def __call__(self, state: ArmState, u, v, J, B, gain, hand_load, joint_load, goal, weights):
+    def batch_last(self, batch: int) -> bool:
+        """Whether a call on ``batch`` samples runs batch-last."""
+        if self.layout is None:
+            return batch >= Arm.EAGER_BATCH_LAST_MIN and _batch_last.supports(self.arm)
+        return self.layout == "batch-last"
+
+    def geometry(self, q: torch.Tensor) -> tuple:
+        """The musculotendon geometry at ``q`` (batch, 2) in the layout of a call on its batch:
+        the ``G`` of the first call of an episode."""
+        last = self.batch_last(q.shape[0])
+        return self.arm.geometry._lengths_and_gradient(q.T.contiguous() if last else q, last)
+
+    def __call__(self, state: ArmState, u, v, J, B, gain, hand_load, joint_load, goal, weights, G):
         """Advance ``state`` (batch B') by ``n_steps * arm.dt``.
 
         Args:
@@ -223,17 +250,15 @@ class ForcedStepper:
             joint_load: (B', 2) torque at the joints, N m.
             goal: (B', 2) the step's goal, m.
             weights: (3,) the step's cost weights (``tasks.Schedule``).
+            G: the musculotendon geometry at ``state`` (:meth:`geometry`, or the last call's).
 
         Returns:
             (new ArmState, p (B', 2), v (B', 2), J (B', 2, 2), proprioception (B', n),
-            the step's cost (B',) by ``tasks.step_cost``).
+            the step's cost (B',) by ``tasks.step_cost``, the geometry at the new state).
         """
-        if self.layout is None:
-            last = state.batch_size >= Arm.EAGER_BATCH_LAST_MIN and _batch_last.supports(self.arm)
-        else:
-            last = self.layout == "batch-last"
+        last = self.batch_last(state.batch_size)
         fast, eager = self._runner(last)
-        args = (*_fields(state), u, v, J, B, gain, hand_load, joint_load, goal, weights)
+        args = (*_fields(state), u, v, J, B, gain, hand_load, joint_load, goal, weights, G)
         try:
             out = fast(*args)
         except Exception as exc:  # noqa: BLE001 - any compiler failure falls back

@@ -143,6 +143,7 @@ class ArmEnv:
         self.k = 0
         self._prepare_loads()
         self._schedule = self.task.schedule(self.trial, self.n_steps)
+        self._geometry = self.stepper.geometry(self.state.q)
         p, J = self.arm.kinematics.position_and_jacobian(self.state.q)
         self._hand = (p, (J @ self.state.qd.unsqueeze(-1)).squeeze(-1), J)
         prop = self.observation.proprioception.sense(self.arm, self.state.q, self.state.qd)
@@ -244,7 +245,7 @@ class ArmEnv:
         u = self._check_action(action)
         p, v, J = self._hand
         k, sched = self.k, self._schedule
-        self.state, p, v, J, prop, cost = self.stepper(
+        self.state, p, v, J, prop, cost, self._geometry = self.stepper(
             self.state,
             u,
             v,
@@ -255,6 +256,7 @@ class ArmEnv:
             self._joint_load[k],
             sched.goal[k + 1],
             sched.weights[k + 1],
+            self._geometry,
         )
         self.k += 1
         self._hand = (p, v, J)

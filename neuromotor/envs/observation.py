@@ -44,10 +44,13 @@ class MuscleProprioception:
 
     size: int = field(default=18, init=False)
 
-    def sense(self, arm, q: torch.Tensor, qd: torch.Tensor, batch_last: bool = False):
+    def sense(self, arm, q, qd, batch_last: bool = False, geometry: tuple | None = None):
         """(batch, 18) lengths then velocities at joint angles ``q`` (batch, 2), rad, and
-        velocities ``qd`` (batch, 2), rad/s; with ``batch_last`` (18, batch) from (2, batch)."""
-        L, dL1, dL2 = arm.geometry._lengths_and_gradient(q, batch_last)
+        velocities ``qd`` (batch, 2), rad/s; with ``batch_last`` (18, batch) from (2, batch).
+        ``geometry``: ``arm.geometry._lengths_and_gradient(q)`` if already computed."""
+        if geometry is None:
+            geometry = arm.geometry._lengths_and_gradient(q, batch_last)
+        L, dL1, dL2 = geometry
         if batch_last:
             v = dL1 * qd[:1] + dL2 * qd[1:]  # eq. (4): v_MT = -R qd
         else:
@@ -63,8 +66,8 @@ class JointProprioception:
 
     size: int = field(default=4, init=False)
 
-    def sense(self, arm, q: torch.Tensor, qd: torch.Tensor, batch_last: bool = False):
-        """(batch, 4): ``(q, qd)`` ((4, batch) with ``batch_last``)."""
+    def sense(self, arm, q, qd, batch_last: bool = False, geometry: tuple | None = None):
+        """(batch, 4): ``(q, qd)`` ((4, batch) with ``batch_last``); ``geometry`` unused."""
         return torch.cat([q, qd], 0 if batch_last else -1)
 
 
