@@ -7,7 +7,8 @@ A task is a frozen dataclass with
 - ``field``: a :class:`~neuromotor.envs.forces.ViscousField` or None;
 - ``bind(arm)``: the task checked against the plant (start posture and every target inside the
   workspace, through :class:`~neuromotor.task.CenterOutTask`'s workspace check);
-- ``sample(arm, batch, generator, dtype, device, options) -> Trial``: a batch of trials;
+- ``sample(env, batch, generator, dtype, device, options) -> Trial``: a batch of trials (the
+  env gives the control step ``env.dt``);
 - ``schedule(trial, n_steps) -> Schedule``: the task inputs, goals and cost weights of every
   control step, built once per episode.
 
@@ -200,6 +201,21 @@ class _Task:
         return Schedule(inputs, goal, weights)
 
 
+def _target_index(opts: dict, n_targets: int, batch: int, generator) -> torch.Tensor:
+    """(batch,) indices into the targets: ``opts["target_index"]`` (checked), else drawn
+    uniformly with ``generator``, or, without a generator, 0, 1, ... in turn."""
+    if "target_index" in opts:
+        idx = torch.as_tensor(opts["target_index"], dtype=torch.long)
+        if idx.shape != (batch,) or bool((idx < 0).any()) or bool((idx >= n_targets).any()):
+            raise ValueError(
+                f"target_index must be {batch} integers in [0, {n_targets}), got {idx.tolist()}"
+            )
+        return idx
+    if generator is None:
+        return torch.arange(batch) % n_targets
+    return torch.randint(n_targets, (batch,), generator=generator)
+
+
 def _uniform_disk(n, radius, generator, dtype, device):
     """n points uniform on a disk of ``radius`` (sqrt of a uniform radius), (n, 2)."""
     r = radius * torch.rand(n, generator=generator, dtype=torch.float64).sqrt()
@@ -226,7 +242,7 @@ class RandomTargetReach(_Task):
     def __post_init__(self) -> None:
         self._check_common()
 
-    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+    def sample(self, env, batch, generator, dtype, device, options=None) -> Trial:
         _options(options, ())
         q, p = self._start(batch, dtype, device)
         target = p + _uniform_disk(batch, self.center.radius_m, generator, dtype, device)
@@ -267,24 +283,17 @@ class DelayedCenterOut(_Task):
         if not (0 <= self.catch_probability <= 1):
             raise ValueError(f"catch_probability must be in [0, 1], got {self.catch_probability!r}")
 
-    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+    def sample(self, env, batch, generator, dtype, device, options=None) -> Trial:
         """Options: ``catch`` (bool: every trial a catch trial, or none), ``target_index``
         ((batch,) ints into the targets: which target each trial shows)."""
         opts = _options(options, self.OPTIONS)
         q, p = self._start(batch, dtype, device)
         targets = self.center.targets(dtype=dtype, device=device)
-        if "target_index" in opts:
-            idx = torch.as_tensor(opts["target_index"], dtype=torch.long)
-            if idx.shape != (batch,) or (idx < 0).any() or (idx >= len(targets)).any():
-                raise ValueError(
-                    f"target_index must be {batch} integers in [0, {len(targets)}), got {idx}"
-                )
-        else:
-            idx = torch.randint(len(targets), (batch,), generator=generator)
+        idx = _target_index(opts, len(targets), batch, generator)
         target = targets[idx.to(device)]
         lo, hi = self.delay_range_s
         t_go = lo + (hi - lo) * torch.rand(batch, generator=generator, dtype=torch.float64)
-        dt = arm_dt(arm)
+        dt = env.dt
         go = torch.round(t_go / dt).long().to(device)
         if "catch" in opts:
             catch = torch.full((batch,), bool(opts["catch"]), dtype=torch.bool)
@@ -293,11 +302,6 @@ class DelayedCenterOut(_Task):
         catch = catch.to(device)
         go = torch.where(catch, torch.full_like(go, NEVER), go)
         return self._trial(q, p, target, go, catch=catch)
-
-
-def arm_dt(env_or_arm) -> float:
-    """The control step, s: ``env.dt`` (tasks are sampled by an env, which passes itself)."""
-    return float(env_or_arm.dt)
 
 
 @dataclass(frozen=True)
@@ -326,19 +330,12 @@ class CurlFieldReach(_Task):
         if not isinstance(self.field, ViscousField):
             raise ValueError(f"field must be a ViscousField, got {self.field!r}")
 
-    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+    def sample(self, env, batch, generator, dtype, device, options=None) -> Trial:
         """Options: ``field`` (bool, default False), ``target_index`` ((batch,) ints)."""
         opts = _options(options, self.OPTIONS)
         q, p = self._start(batch, dtype, device)
         targets = self.center.targets(dtype=dtype, device=device)
-        if "target_index" in opts:
-            idx = torch.as_tensor(opts["target_index"], dtype=torch.long)
-            if idx.shape != (batch,) or (idx < 0).any() or (idx >= len(targets)).any():
-                raise ValueError(
-                    f"target_index must be {batch} integers in [0, {len(targets)}), got {idx}"
-                )
-        else:
-            idx = torch.randint(len(targets), (batch,), generator=generator)
+        idx = _target_index(opts, len(targets), batch, generator)
         on = torch.full((batch,), bool(opts.get("field", False)), dtype=torch.bool, device=device)
         go = torch.zeros(batch, dtype=torch.long, device=device)
         return self._trial(q, p, targets[idx.to(device)], go, field_on=on)
@@ -389,7 +386,7 @@ class PostureHold(_Task):
 
     n_inputs = 3
 
-    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+    def sample(self, env, batch, generator, dtype, device, options=None) -> Trial:
         opts = _options(options, self.OPTIONS)
         q, p = self._start(batch, dtype, device)
         if "direction_rad" in opts:
@@ -399,7 +396,7 @@ class PostureHold(_Task):
         else:
             th = 2 * math.pi * torch.rand(batch, generator=generator, dtype=torch.float64)
         F = self.load_N * torch.stack([th.cos(), th.sin()], -1)
-        dt = arm_dt(arm)
+        dt = env.dt
         on = torch.full((batch,), round(self.onset_s / dt), dtype=torch.long, device=device)
         off = torch.full((batch,), 2**31 - 1, dtype=torch.long, device=device)
         joint = torch.tensor(self.joint_load_Nm, dtype=dtype, device=device).expand(batch, 2)
@@ -430,18 +427,11 @@ class PaperCenterOut(_Task):
     def __post_init__(self) -> None:
         self._check_common()
 
-    def sample(self, arm, batch, generator, dtype, device, options=None) -> Trial:
+    def sample(self, env, batch, generator, dtype, device, options=None) -> Trial:
         opts = _options(options, self.OPTIONS)
         q, p = self._start(batch, dtype, device)
         targets = self.center.targets(dtype=dtype, device=device)
-        if "target_index" in opts:
-            idx = torch.as_tensor(opts["target_index"], dtype=torch.long)
-            if idx.shape != (batch,) or (idx < 0).any() or (idx >= len(targets)).any():
-                raise ValueError(
-                    f"target_index must be {batch} integers in [0, {len(targets)}), got {idx}"
-                )
-        else:
-            idx = torch.arange(batch) % len(targets)
+        idx = _target_index(opts, len(targets), batch, None)  # A-H in turn by default
         go = torch.zeros(batch, dtype=torch.long, device=device)
         return self._trial(q, p, targets[idx.to(device)], go)
 
