@@ -547,3 +547,19 @@ def test_env_without_forces_follows_the_arms_rollout(batch):
     want = env.arm.rollout(s0, u.repeat_interleave(2, 0), record=True).final_state
     torch.testing.assert_close(env.state.q, want.q, rtol=1e-10, atol=1e-12)
     torch.testing.assert_close(env.state.qd, want.qd, rtol=1e-10, atol=1e-10)
+
+
+@pytest.mark.parametrize(
+    ("task", "keys"),
+    [
+        (PostureHold(duration_s=0.03, onset_s=0.01), {"return_time_s", "peak_excursion_mm"}),
+        (DelayedCenterOut(duration_s=0.03, delay_range_s=(0.0, 0.01)), {"catch_excursion_mm"}),
+        (RandomTargetReach(duration_s=0.02), {"final_error_mm"}),
+    ],
+)
+def test_measures_of_each_task_run(task, keys):
+    from neuromotor.envs.train import measure
+
+    env = ArmEnv(task)
+    out = measure(env, GRUPolicy(env.observation_size, hidden_size=4))
+    assert keys <= set(out) and all(math.isfinite(v) or math.isinf(v) for v in out.values())

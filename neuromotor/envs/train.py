@@ -3,7 +3,7 @@
 Usage::
 
     python -m neuromotor.envs.train TASK [--iterations N] [--batch B] [--hidden H] [--lr LR]
-        [--seed S] [--threads T] [--save PATH]
+        [--seed S] [--threads T] [--dt DT] [--duration S] [--compile] [--save DIR]
 
 with TASK one of :data:`TASKS`. Prints the machine's torch thread count, a progress bar, the
 training time and the task's measures (:func:`measure`): the final error on the 8 targets and
@@ -15,6 +15,7 @@ null field and then runs :func:`curl_adaptation`.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -86,11 +87,10 @@ def return_time(dist: torch.Tensor, onset: int, dt: float, radius_m: float = 0.0
     return torch.where(last == dist.shape[0] - 1, torch.inf, t)
 
 
-def _episode(env, policy, options, seed=1234):
-    B = len(options.get("target_index", [])) or 8
+def _episode(env, policy, options, seed=1234, batch=8):
     opts = {"deterministic": True, **options}
     with torch.no_grad():
-        _, hands, _ = rollout_policy(env, policy, B, seed=seed, options=opts)
+        _, hands, _ = rollout_policy(env, policy, batch, seed=seed, options=opts)
     return hands, env.trial
 
 
@@ -108,14 +108,14 @@ def measure(env, policy) -> dict:
     idx = list(range(8))
     if isinstance(task, PostureHold):
         th = torch.arange(8, dtype=torch.float64) * (torch.pi / 4)
-        hands, tr = _episode(env, policy, {"direction_rad": th, "target_index": idx})
+        hands, tr = _episode(env, policy, {"direction_rad": th})
         dist = (hands - tr.start_hand).norm(dim=-1)  # (T + 1, batch)
         t_ret = return_time(dist, round(task.onset_s / env.dt), env.dt)
         return {
             "return_time_s": float(t_ret.max()),
             "peak_excursion_mm": float(dist.max()) * 1e3,
         }
-    opts = {"target_index": idx}
+    opts = {"target_index": idx} if "target_index" in task.OPTIONS else {}  # else 8 random ones
     if isinstance(task, DelayedCenterOut):
         opts["catch"] = False
     hands, tr = _episode(env, policy, opts)
@@ -171,13 +171,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--curl-updates", type=int, default=30)
+    p.add_argument("--dt", type=float, default=0.01, help="control step, s (10 ms)")
+    p.add_argument("--duration", type=float, default=None, help="episode length, s")
+    p.add_argument("--compile", action="store_true", help="the compiled control step")
     p.add_argument("--save", metavar="DIR", help="save the policy to DIR/checkpoint.pt")
     p.add_argument("--json", metavar="PATH", help="write the measures as JSON")
     args = p.parse_args(argv)
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} thread(s)")
-    env = ArmEnv(TASKS[args.task](), observation=ObservationModel())
+    task = TASKS[args.task]()
+    if args.duration is not None:
+        task = dataclasses.replace(task, duration_s=args.duration)
+    env = ArmEnv(task, observation=ObservationModel(), dt=args.dt, compile=args.compile)
     policy = GRUPolicy(env.observation_size, hidden_size=args.hidden)
     cfg = PolicyTrainingConfig(
         iterations=args.iterations, batch_size=args.batch, lr=args.lr, seed=args.seed
