@@ -563,3 +563,15 @@ def test_measures_of_each_task_run(task, keys):
     env = ArmEnv(task)
     out = measure(env, GRUPolicy(env.observation_size, hidden_size=4))
     assert keys <= set(out) and all(math.isfinite(v) or math.isinf(v) for v in out.values())
+
+
+def test_eager_context_runs_a_compiled_env_without_compiling():
+    env = ArmEnv(RandomTargetReach(duration_s=0.02), observation=QUIET, compile=True)
+    plain = ArmEnv(RandomTargetReach(duration_s=0.02), observation=QUIET)
+    u = torch.full((3, 9), 0.2)
+    with env.eager():
+        a, _ = env.reset(seed=0, options={"batch_size": 3})
+        a = env.step(u)[0]
+    assert env.stepper.use_compiled  # restored
+    plain.reset(seed=0, options={"batch_size": 3})
+    torch.testing.assert_close(a, plain.step(u)[0], rtol=0, atol=0)

@@ -182,6 +182,7 @@ class ForcedStepper:
         self.arm, self.n_steps, self.layout, self.sense = arm, int(n_steps), layout, sense
         self._fns = {}
         self.compiled = bool(compile)
+        self.use_compiled = True  # False: the eager function even if compiled (ArmEnv.eager)
         if compile:
             use_persistent_cache()
 
@@ -258,6 +259,7 @@ class ForcedStepper:
         """
         last = self.batch_last(state.batch_size)
         fast, eager = self._runner(last)
+        fast = fast if self.use_compiled else eager
         args = (*_fields(state), u, v, J, B, gain, hand_load, joint_load, goal, weights, G)
         try:
             out = fast(*args)

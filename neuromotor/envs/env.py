@@ -16,6 +16,7 @@ be trained by backpropagation through time through the env (BPTT).
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import torch
@@ -109,6 +110,16 @@ class ArmEnv:
         self._noise_gen = torch.Generator(device=self.device)
         self._gen.manual_seed(0)
         self._noise_gen.manual_seed(1)
+
+    @contextlib.contextmanager
+    def eager(self):
+        """Context in which the control step runs eagerly even if compiled: for one-off episodes
+        of a new batch size (each would compile)."""
+        saved, self.stepper.use_compiled = self.stepper.use_compiled, False
+        try:
+            yield self
+        finally:
+            self.stepper.use_compiled = saved
 
     # ------------------------------------------------------------------ episode
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -89,7 +89,7 @@ def return_time(dist: torch.Tensor, onset: int, dt: float, radius_m: float = 0.0
 
 def _episode(env, policy, options, seed=1234, batch=8):
     opts = {"deterministic": True, **options}
-    with torch.no_grad():
+    with torch.no_grad(), env.eager():  # a new batch size: no compilation for one episode
         _, hands, _ = rollout_policy(env, policy, batch, seed=seed, options=opts)
     return hands, env.trial
 
@@ -190,12 +190,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     out = train_policy(env, policy, cfg)
     result = {"task": args.task, "training_s": out["seconds"], "threads": out["threads"]}
+    if args.save:
+        save_policy(args.save, policy, {"settings": vars(args)})
     result.update(measure(env, policy))
     if args.task == "curl-field":
         result["curl"] = curl_adaptation(env, policy, updates=args.curl_updates)
     print(json.dumps(result, indent=2))
-    if args.save:
-        save_policy(args.save, policy, {"settings": vars(args), "measures": result})
     if args.json:
         with open(args.json, "w") as fh:
             json.dump({**result, "cost": out["cost"]}, fh, indent=2)
