@@ -6,7 +6,14 @@ model (``observation``: delayed, noisy proprioception and vision) and external f
 ``neuromotor.envs.gym`` does (the ``gym`` extra).
 """
 
-from .controllers import GRUPolicy, train_policy
+from .controllers import (
+    GRUPolicy,
+    PolicyTrainingConfig,
+    load_policy,
+    rollout_policy,
+    save_policy,
+    train_policy,
+)
 from .dynamics import ForcedStepper, forced_step, joint_torque_of_hand_force
 from .env import ArmEnv
 from .forces import StepLoad, ViscousField
@@ -23,6 +30,7 @@ from .tasks import (
     PostureHold,
     RandomTargetReach,
     ReachCost,
+    Schedule,
     Trial,
     curl_schedule,
 )
@@ -34,6 +42,7 @@ __all__ = [
     "DelayedCenterOut",
     "ForcedStepper",
     "GRUPolicy",
+    "PolicyTrainingConfig",
     "JointProprioception",
     "MuscleProprioception",
     "ObservationModel",
@@ -41,11 +50,15 @@ __all__ = [
     "PostureHold",
     "RandomTargetReach",
     "ReachCost",
+    "Schedule",
     "StepLoad",
     "Trial",
     "ViscousField",
     "curl_schedule",
     "forced_step",
     "joint_torque_of_hand_force",
+    "load_policy",
+    "rollout_policy",
+    "save_policy",
     "train_policy",
 ]
