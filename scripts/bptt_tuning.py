@@ -2,6 +2,7 @@
 
     python scripts/bptt_tuning.py OUT_DIR NAME SEEDS EPISODES [KEY=VALUE ...]
     python scripts/bptt_tuning.py table OUT_DIR [OUT_DIR ...]
+    python scripts/bptt_tuning.py json OUT.json [--shared] OUT_DIR [OUT_DIR ...]
 
 trains ``TrainingConfig.make("bptt")`` with the ``KEY=VALUE`` overrides (the ``--set`` syntax of
 ``neuromotor train``) for each seed in SEEDS (comma-separated) into ``OUT_DIR/NAME-seedS``, one
@@ -9,7 +10,12 @@ after the other on one torch thread, skipping runs that finished, and prints one
 final and best noise-free mean error, the first update at or below 1 mm, the divergence resets
 and the wall time. Tuning uses seeds 0-2 only. ``table`` prints one markdown line per
 configuration found in the directories: what differs from the untuned baseline, and per seed the
-final error, the best error and the first episode at or below 1 mm.
+final error, the best error and the first episode at or below 1 mm. ``json`` writes the same
+runs' summaries (one record per run: the configuration's difference from the untuned baseline and
+from ``BPTTConfig.default()``, episodes, final and best error, the first episode at or below 1 mm
+by the evaluations and by the learner's own rollouts, wall and learner time, the divergence
+resets, the torch thread count, and ``shared_machine`` when ``--shared`` says that other work ran
+on the machine meanwhile) to OUT.json (docs/data/bptt_tuning.json).
 """
 
 from __future__ import annotations
@@ -35,13 +41,56 @@ def summary_line(name: str, m: dict) -> str:
     )
 
 
-def _learner_diff(learner: dict) -> str:
+def _learner_diff(learner: dict, against: str = "untuned") -> str:
     from neuromotor.config import encode
     from neuromotor.learning.bptt import BPTTConfig
 
-    plain = encode(BPTTConfig.untuned())
-    d = [f"{k}={v}" for k, v in learner.items() if k != "type" and plain.get(k) != v]
-    return ", ".join(d) or "untuned"
+    plain = encode(getattr(BPTTConfig, against)())
+    d = [f"{k}={v}" for k, v in learner.items() if k != "type" and plain.get(k, v) != v]
+    return ", ".join(d) or against
+
+
+def _runs(dirs) -> list[dict]:
+    runs = []
+    for d in dirs:
+        for f in sorted(Path(d).glob("*/" + METRICS)):
+            m = json.loads(f.read_text())
+            if m["method"] == "bptt":
+                runs.append({"name": f.parent.name.rsplit("-seed", 1)[0], **m})
+    return runs
+
+
+def write_json(out: str, *args: str) -> None:
+    shared = "--shared" in args
+    records = []
+    for m in _runs([a for a in args if a != "--shared"]):
+        first = m["first_update_below_mm"].get("1")
+        records.append(
+            {
+                "name": m["name"],
+                "seed": m["seed"],
+                "held_out": m["seed"] >= 3,
+                "episodes": m["episodes"],
+                "vs_untuned": _learner_diff(m["config"]["learner"]),
+                "vs_default": _learner_diff(m["config"]["learner"], "default"),
+                "learner": m["config"]["learner"],
+                "final_error_mm": round(m["mean_error_mm"], 4),
+                "final_error_per_target_mm": [round(e, 3) for e in m["final_error_mm"]],
+                "best_error_mm": round(min(e["mean_error_mm"] for e in m["eval_curve"]), 4),
+                "first_episode_below_1mm": m["first_episode_below_mm"].get("1"),
+                "first_update_episode_below_1mm": None if first is None else first["episode"],
+                "wall_time_to_1mm_s": None if first is None else round(first["wall_time_s"], 1),
+                "wall_time_s": round(m["wall_time_s"], 1),
+                "train_time_s": round(m["train_time_s"], 1),
+                "episodes_per_s": round(m["episodes_per_s"], 1),
+                "resets": len(m["divergence_resets"]),
+                "torch_threads": m["machine"]["torch_threads"],
+                "cpu_count": m["machine"]["cpu_count"],
+                "shared_machine": shared,
+            }
+        )
+    Path(out).write_text(json.dumps(records, indent=1) + "\n")
+    print(f"{len(records)} runs -> {out}")
 
 
 def table(*dirs: str) -> None:
@@ -83,5 +132,7 @@ def main(out: str, name: str, seeds: str, episodes: str, *sets: str) -> None:
 if __name__ == "__main__":
     if sys.argv[1] == "table":
         table(*sys.argv[2:])
+    elif sys.argv[1] == "json":
+        write_json(*sys.argv[2:])
     else:
         main(*sys.argv[1:])

@@ -271,6 +271,31 @@ def test_divergence_guard_returns_to_the_best_weights(task64, arm64):
     )
 
 
+def test_divergence_guard_can_keep_adams_second_moment(task64, arm64):
+    """``reset_keeps_scale``: a reset restores the best weights and zeroes Adam's first moment
+    but keeps its second moment and step count, so the next step is about a tenth of a sign
+    step instead of a full one."""
+    net, reacher = _setup(task64, arm64)
+    targets = task64.targets(dtype=F64)[[0, 3]]
+    config = BPTTConfig(lr=1e-6, divergence_ratio=1.02, backoff=0.5, reset_keeps_scale=True)
+    learner = BPTT(config, net, reacher, targets)
+    assert not learner.step(0.0)["reset"]
+    assert not learner.step(0.0)["reset"]
+    sq = {p: learner.optimizer.state[p]["exp_avg_sq"].clone() for p in learner.params}
+    with torch.no_grad():
+        net.b_p.sub_(6.0)
+    out = learner.step(0.1)
+    assert out["reset"] and learner.resets == 1 and learner.backoff_scale == 0.5
+    for p in learner.params:
+        st = learner.optimizer.state[p]
+        assert torch.equal(st["exp_avg_sq"], sq[p]) and float(st["step"]) == 2
+        assert not st["exp_avg"].any()
+    after = learner.step(0.2)
+    assert not after["reset"] and float(learner.optimizer.state[net.b_p]["step"]) == 3
+    with pytest.raises(ValueError, match="reset_keeps_scale"):
+        BPTTConfig(reset_keeps_scale=1)
+
+
 def test_untuned_and_default_configurations():
     assert BPTTConfig.untuned() == BPTTConfig()  # the bare constructor is the plain step
     plain = BPTTConfig.untuned()

@@ -94,6 +94,11 @@ class BPTTConfig:
             ``radius_m`` around the start hand, rolled out beside the training targets (more
             reaches per update; 0: the training targets alone). The reported errors and the
             divergence guard read the training targets only.
+        reset_keeps_scale: on a reset of the divergence guard, keep Adam's second moment and
+            step count and zero its first moment only (False: clear both, as node
+            perturbation does). A cleared Adam's first step is a sign step of the full step size,
+            which often throws the weights out again at once (chains of resets, each halving
+            the step); with the second moment kept the first step after a reset is a tenth of it.
         gradient: ``"fused"`` (the fused adjoint, ``neuromotor.adjoint``: the networks'
             closed-form adjoints and the plant's batched step Jacobians) or ``"autograd"``
             (eager autograd through every operation); the same gradient to float32 rounding.
@@ -116,6 +121,7 @@ class BPTTConfig:
     recovery_updates: int = 50
     random_targets: int = 0
     gradient: str = "fused"
+    reset_keeps_scale: bool = False
 
     def __post_init__(self) -> None:
         if self.gradient not in GRADIENTS:
@@ -149,6 +155,8 @@ class BPTTConfig:
             raise ValueError(f"divergence_ratio must be > 1 or None, got {self.divergence_ratio!r}")
         if isinstance(self.backoff, bool) or not (0 < self.backoff < 1):
             raise ValueError(f"backoff must be in (0, 1), got {self.backoff!r}")
+        if not isinstance(self.reset_keeps_scale, bool):
+            raise ValueError(f"reset_keeps_scale must be a bool, got {self.reset_keeps_scale!r}")
 
     @classmethod
     def untuned(cls) -> BPTTConfig:
@@ -286,7 +294,14 @@ class BPTT(GuardedLearner):
             "noise_free_loss": per_target,
             "noise_free_error_mm": error_mm,
         }
+        kept = (
+            {p: dict(self.optimizer.state[p]) for p in self.params if p in self.optimizer.state}
+            if c.reset_keeps_scale
+            else {}
+        )
         if self.guard.check(error_mm, self.params, self.optimizer):
+            for p, st in kept.items():  # the guard cleared the moments: restore the second
+                self.optimizer.state[p] = {**st, "exp_avg": torch.zeros_like(st["exp_avg"])}
             return {**info, "grad_norm": 0.0, "lr": 0.0, "step_norm": 0.0, "reset": True}
         self.optimizer.zero_grad(set_to_none=True)
         loss.mean().backward()
