@@ -3,6 +3,7 @@
     python scripts/bptt_tuning.py OUT_DIR NAME SEEDS EPISODES [KEY=VALUE ...]
     python scripts/bptt_tuning.py table OUT_DIR [OUT_DIR ...]
     python scripts/bptt_tuning.py json OUT.json [--shared] OUT_DIR [OUT_DIR ...]
+    python scripts/bptt_tuning.py diagnose RUN_DIR [RUN_DIR ...]
 
 trains ``TrainingConfig.make("bptt")`` with the ``KEY=VALUE`` overrides (the ``--set`` syntax of
 ``neuromotor train``) for each seed in SEEDS (comma-separated) into ``OUT_DIR/NAME-seedS``, one
@@ -15,7 +16,11 @@ runs' summaries (one record per run: the configuration's difference from the unt
 from ``BPTTConfig.default()``, episodes, final and best error, the first episode at or below 1 mm
 by the evaluations and by the learner's own rollouts, wall and learner time, the divergence
 resets, the torch thread count, and ``shared_machine`` when ``--shared`` says that other work ran
-on the machine meanwhile) to OUT.json (docs/data/bptt_tuning.json).
+on the machine meanwhile) to OUT.json (docs/data/bptt_tuning.json). ``diagnose`` prints, per
+target of a trained run: the final error, the lowest shoulder and highest elbow angle during the
+noise-free reach (the joint limits are 0-120 and 0-130 deg) and the largest singular value of the
+Jacobian of the final hand position with respect to ``(J_p, B_p, b_p)`` (m per unit weight: how
+strongly the weights move that reach's end).
 """
 
 from __future__ import annotations
@@ -116,6 +121,44 @@ def table(*dirs: str) -> None:
         print(f"| {diff} | {episodes} | " + "; ".join(cells) + " |")
 
 
+def diagnose(*dirs: str) -> None:
+    import math
+
+    from neuromotor.rollout import simulate
+    from neuromotor.training import load_trained
+
+    torch.set_num_threads(1)
+    for d in dirs:
+        _, s, _ = load_trained(d)
+        targets, net = s.targets, s.net
+        params = [net.J_p, net.B_p, net.b_p]
+        x0 = net.final_state(s.task.input(targets))
+        xd = x0.detach().requires_grad_(True)
+        with s.arm.eager():
+            o = s.reacher.outcome(xd, targets)
+            g = [
+                torch.autograd.grad(o.hand_pos[:, c].sum(), xd, retain_graph=True)[0]
+                for c in (0, 1)
+            ]
+            with torch.no_grad():
+                _, z = s.reacher.exec_net.execute(x0, s.reacher.execution_steps)
+                q = simulate(s.arm, z, s.reacher.start_state(len(targets))).q * (180 / math.pi)
+        print(f"{d}: mean {float(o.error_mm.detach().mean()):.3f} mm")
+        for i, name in enumerate(s.task.target_names):
+            rows = []
+            for c in (0, 1):
+                cot = torch.zeros_like(x0)
+                cot[i] = g[c][i]
+                gs = torch.autograd.grad(x0, params, cot, retain_graph=True)
+                rows.append(torch.cat([t.reshape(-1) for t in gs]))
+            sv = float(torch.linalg.svdvals(torch.stack(rows).double())[0])
+            print(
+                f"  {name}: {float(o.error_mm[i].detach()):7.2f} mm, shoulder min "
+                f"{float(q[:, i, 0].min()):6.1f} deg, elbow max {float(q[:, i, 1].max()):6.1f} "
+                f"deg, sensitivity {sv:.3g} m"
+            )
+
+
 def main(out: str, name: str, seeds: str, episodes: str, *sets: str) -> None:
     torch.set_num_threads(1)
     for seed in [int(s) for s in seeds.split(",")]:
@@ -134,5 +177,7 @@ if __name__ == "__main__":
         table(*sys.argv[2:])
     elif sys.argv[1] == "json":
         write_json(*sys.argv[2:])
+    elif sys.argv[1] == "diagnose":
+        diagnose(*sys.argv[2:])
     else:
         main(*sys.argv[1:])
