@@ -4,6 +4,7 @@
     python scripts/bptt_tuning.py table OUT_DIR [OUT_DIR ...]
     python scripts/bptt_tuning.py json OUT.json [--shared] OUT_DIR [OUT_DIR ...]
     python scripts/bptt_tuning.py diagnose RUN_DIR [RUN_DIR ...]
+    python scripts/bptt_tuning.py lm-probe RUN_DIR STEPS [TARGET_INDICES]
 
 trains ``TrainingConfig.make("bptt")`` with the ``KEY=VALUE`` overrides (the ``--set`` syntax of
 ``neuromotor train``) for each seed in SEEDS (comma-separated) into ``OUT_DIR/NAME-seedS``, one
@@ -20,7 +21,12 @@ on the machine meanwhile) to OUT.json (docs/data/bptt_tuning.json). ``diagnose``
 target of a trained run: the final error, the lowest shoulder and highest elbow angle during the
 noise-free reach (the joint limits are 0-120 and 0-130 deg) and the largest singular value of the
 Jacobian of the final hand position with respect to ``(J_p, B_p, b_p)`` (m per unit weight: how
-strongly the weights move that reach's end).
+strongly the weights move that reach's end). ``lm-probe`` takes Levenberg-Marquardt steps from
+a run's weights on the residuals of eq. (32) (``sqrt(gamma1) (p - p_d)``, ``sqrt(gamma2) p_dot``)
+of all targets or of the comma-separated TARGET_INDICES, the Jacobian by backpropagation through
+time (the fused adjoint for the execution network and the arm, ``torch.func`` for the
+preparation network), and prints each step's error, damping and length: a probe of the loss
+landscape, not a learner (the run directory is not changed).
 """
 
 from __future__ import annotations
@@ -159,6 +165,76 @@ def diagnose(*dirs: str) -> None:
             )
 
 
+def lm_probe(run_dir: str, steps: str, indices: str | None = None) -> None:
+    import math
+
+    from torch.func import vjp, vmap
+
+    from neuromotor.training import load_trained
+
+    torch.set_num_threads(1)
+    _, s, _ = load_trained(run_dir)
+    net, task, targets = s.net, s.task, s.targets
+    if indices is not None:
+        targets = targets[[int(i) for i in indices.split(",")]]
+    u = task.input(targets)
+    n, N, a = targets.shape[0], net.J_p.shape[0], net.alpha
+    w1, w2 = math.sqrt(task.gamma1), math.sqrt(task.gamma2_s2)
+    params = [net.J_p, net.B_p, net.b_p]
+
+    def prepare(J, B, b):  # noise-free, as PreparationRNN.final_state
+        c = a * (b + u @ B.T)
+        x = torch.zeros(n, N, dtype=J.dtype)
+        for _ in range(101):
+            x = (1 - a) * x + c + a * torch.tanh(x) @ J.T
+        return x
+
+    def residuals(x0):  # (batch, 4) and the errors, mm
+        k = x0.shape[0] // n
+        o = s.reacher.outcome(x0, targets.repeat(k, 1), fused=True)
+        return torch.cat(
+            [w1 * (o.hand_pos - targets.repeat(k, 1)), w2 * o.hand_vel], -1
+        ), o.error_mm
+
+    lam = 1e-3
+    for it in range(int(steps)):
+        x0, back = vjp(prepare, *[p.detach() for p in params])
+        xr = x0.detach().repeat(4, 1).requires_grad_(True)  # one copy per residual component
+        r, err = residuals(xr)
+        err = err.detach()
+        rv = torch.cat([r[:n, c].detach() for c in range(4)]).double()  # row c n + i
+        picked = torch.stack([r[c * n : (c + 1) * n, c] for c in range(4)]).sum()
+        (G,) = torch.autograd.grad(picked, xr)  # row c n + i: d r_ic / d x0_i
+        cot = torch.zeros(4 * n, n, N, dtype=G.dtype)
+        rows = torch.arange(4 * n)
+        cot[rows, rows % n] = G
+        jac = torch.cat([t.reshape(4 * n, -1) for t in vmap(back)(cot)], 1).double()
+        loss = float((rv**2).sum() / n)
+        K = jac @ jac.T
+        while True:
+            step = -(jac.T @ torch.linalg.solve(K + lam * torch.eye(4 * n, dtype=K.dtype), rv))
+            parts = step.split([p.numel() for p in params])
+            with torch.no_grad():
+                for p, d in zip(params, parts, strict=True):
+                    p.add_(d.view_as(p).to(p))
+                r1, e1 = residuals(net.final_state(u))
+            if float((r1**2).sum() / n) < loss:
+                lam = max(lam / 3, 1e-12)
+                break
+            with torch.no_grad():  # rejected: back, more damping
+                for p, d in zip(params, parts, strict=True):
+                    p.sub_(d.view_as(p).to(p))
+            lam *= 4
+            if lam > 1e6:  # no step found: stay
+                e1 = err[:n]
+                break
+        print(
+            f"{it}: {float(err[:n].mean()):.3f} -> {float(e1.mean()):.3f} mm, damping {lam:.2e}, "
+            f"step {float(step.norm()):.2e}, per target {[round(v, 2) for v in e1.tolist()]}",
+            flush=True,
+        )
+
+
 def main(out: str, name: str, seeds: str, episodes: str, *sets: str) -> None:
     torch.set_num_threads(1)
     for seed in [int(s) for s in seeds.split(",")]:
@@ -179,5 +255,7 @@ if __name__ == "__main__":
         write_json(*sys.argv[2:])
     elif sys.argv[1] == "diagnose":
         diagnose(*sys.argv[2:])
+    elif sys.argv[1] == "lm-probe":
+        lm_probe(*sys.argv[2:])
     else:
         main(*sys.argv[1:])
