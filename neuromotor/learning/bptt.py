@@ -27,7 +27,10 @@ each off in the plain configuration (``BPTTConfig.untuned()``):
   noise-free reaches of the current weights, so their mean error is an exact reading: when it
   exceeds ``divergence_ratio`` times the best seen so far, the weights go back to the best ones,
   Adam's moments are reset, the update is skipped and the step size is multiplied by
-  ``backoff`` (recovering by ``1 / backoff ** (1 / recovery_updates)`` per later update).
+  ``backoff`` (recovering by ``1 / backoff ** (1 / recovery_updates)`` per later update);
+- ``reset_keeps_scale``: a reset of the guard keeps Adam's second moment and zeroes the first,
+  so that the first step after a reset is not a full sign step (which tends to set off another
+  reset); off, as node perturbation's guard, unless set.
 
 ``BPTTConfig.default()`` is the tuned combination (docs/learning.md has the table of what was
 tried).
