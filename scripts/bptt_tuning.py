@@ -98,7 +98,7 @@ def write_json(out: str, *args: str) -> None:
                 "torch_threads": m["machine"]["torch_threads"],
                 "cpu_count": m["machine"]["cpu_count"],
                 "shared_machine": shared,
-                "source": "an earlier session, at an earlier commit"
+                "source": "an earlier run, at an earlier commit"
                 if m["name"].startswith("prev-")
                 else "this tuning: commit 98ea2aa, plus reset_keeps_scale where set",
             }

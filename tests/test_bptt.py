@@ -302,6 +302,7 @@ def test_untuned_and_default_configurations():
     assert plain.lr == 3e-3 and plain.lr_final is None and plain.max_grad_norm is None
     assert plain.divergence_ratio is None and plain.error_reference_mm is None
     assert BPTTConfig.default() != plain
+    assert not BPTTConfig.default().reset_keeps_scale and not plain.reset_keeps_scale
 
 
 @pytest.mark.parametrize("gradient", ["fused", "autograd"])
