@@ -100,7 +100,7 @@ def test_explicit_targets_set_the_count():
         ("task.targets_m=[[0.1]]", r"task.targets_m\[0\]: expected 2 values"),
         (
             "learner=Evolution",
-            r"learner: expected one of \['BPTTConfig', 'NodePerturbationConfig'\]",
+            r"learner: expected one of \['BPTTConfig', 'NodePerturbationConfig', 'SubspaceConfig'\]",
         ),
         ("learner.step.lr=-1", r"learner.step.lr: lr must be a positive finite number"),
         ("network=three", r"network: network must be one of"),
@@ -237,6 +237,7 @@ def _leaf_keys(cls: type, prefix: str = "") -> set[tuple[str, str]]:
 def _candidates(value, key: str):
     """Values to try for a field whose current value is ``value`` (the first valid one wins)."""
     from neuromotor.learning.bptt import GRADIENTS, SCHEDULES
+    from neuromotor.learning.subspace import BASES, ESTIMATORS
     from neuromotor.plant.kinematics import HandKinematics
     from neuromotor.training import NETWORKS
 
@@ -246,6 +247,10 @@ def _candidates(value, key: str):
         return [s for s in SCHEDULES if s != value]
     if key.endswith("gradient"):
         return [g for g in GRADIENTS if g != value]
+    if key.endswith("basis"):
+        return [b for b in BASES if b != value]
+    if key.endswith("estimator"):
+        return [e for e in ESTIMATORS if e != value]
     if key.endswith("targets_m"):
         return [CenterOutTask().bind(HandKinematics()).targets()[:3].tolist()]
     if isinstance(value, bool):
@@ -287,6 +292,7 @@ def test_every_field_of_training_config_is_reachable_by_set(capsys):
             '"step": {"type": "PlainStep"}, "draws_by_error": false}'
         ],
         "bptt": ["learner=BPTTConfig"],
+        "subspace": ["learner=SubspaceConfig"],
         "trajectory costs": ["task.trajectory=TrajectoryCost"],
     }
     wanted = _leaf_keys(TrainingConfig)
