@@ -11,7 +11,7 @@ differ from the method's default), ``OUT/subspace_learners.md`` (the table) and
 ``OUT/subspace_learners.png`` (error against episodes: the k sweep, and the learners on five
 seeds). ``--docs`` copies the table into docs/learning.md (between its ``subspace-learners``
 markers), the figure to docs/figures/ and the JSON to docs/data/ (notebook 02 reads it).
-``--only GROUP`` trains one group of runs (``k``, ``estimators``, ``seeds``, ``single-step``).
+``--only GROUP`` trains one group of runs (``k``, ``estimators``, ``seeds``).
 
     python scripts/subspace_learners.py --cosines docs/data/subspace_cosine.json
 
@@ -265,7 +265,7 @@ def main(argv=None) -> None:
             "episodes_per_update": round(per), "measures": run_measures(m),
             "learner": m["config"]["learner"],
         })  # fmt: skip
-    for label in {r["label"] for r in out["runs"] if r["group"] in ("seeds", "single-step")}:
+    for label in {r["label"] for r in out["runs"] if r["group"] == "seeds"}:
         ms = [r["measures"] for r in out["runs"] if r["label"] == label]
         if len(ms) == 5:
             out["median"][label] = {
@@ -295,7 +295,7 @@ def _figure(runs, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True)
-    groups = {"k": axes[0], "estimators": axes[0], "seeds": axes[1], "single-step": axes[1]}
+    groups = {"k": axes[0], "estimators": axes[0], "seeds": axes[1]}
     colors: dict = {}
     for group, label, _, m in runs:
         ax = groups[group]

@@ -100,7 +100,8 @@ def test_explicit_targets_set_the_count():
         ("task.targets_m=[[0.1]]", r"task.targets_m\[0\]: expected 2 values"),
         (
             "learner=Evolution",
-            r"learner: expected one of \['BPTTConfig', 'NodePerturbationConfig', 'SubspaceConfig'\]",
+            r"learner: expected one of \['BPTTConfig', 'NodePerturbationConfig', "
+            r"'SubspaceConfig'\]",
         ),
         ("learner.step.lr=-1", r"learner.step.lr: lr must be a positive finite number"),
         ("network=three", r"network: network must be one of"),
