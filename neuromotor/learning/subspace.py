@@ -50,6 +50,7 @@ nor in space. docs/learning.md sets the equations beside eqs. (12)-(17).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -71,11 +72,14 @@ BASES = ("gramian", "random", "identity")
 """Where the k directions of the subspace come from."""
 
 
-STEP = DEFAULT_STEP
+STEP = dataclasses.replace(DEFAULT_STEP, J_p_lr_factor=0.01)
 """The default step: node perturbation's (``DEFAULT_STEP``: Adam at 1e-2 for ``B_p`` and ``b_p``,
-1e-3 for ``J_p``, error-scaled, the divergence guard). Three times that step, as the prototype of
-this rule used, let ``|x_e(0)|`` grow from 5 to about 60 and stalled three seeds of five at
-77-119 mm after 60 000 episodes (docs/learning.md)."""
+error-scaled, the divergence guard) with ``J_p`` at 0.01 of it instead of 0.1. This learner takes
+about seven times as many updates per episode as node perturbation, and Adam moves each noisy
+``J_p`` coordinate by about its step at every update, so at 0.1 ``|x_e(0)|`` random-walked from 5
+to about 45-60 and the error stalled at 21-79 mm after 60 000 episodes; three times the whole
+step did the same (docs/learning.md has both measurements).
+"""
 
 
 def _positive(name: str, v) -> float:
