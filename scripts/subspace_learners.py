@@ -131,7 +131,7 @@ def table_markdown(summary: dict) -> str:
         mem = "-" if m["peak_rss_mib"] is None else f"{m['peak_rss_mib']:.0f} MiB"
         lines.append(
             f"| {r['group']} | {r['label']} | {m['seed']} | {r['episodes_per_update']} | "
-            f"{m['final_error_mm']:.2f} mm | {'not reached' if first is None else f'{first:,d}'} "
+            f"{m['final_error_mm']:.2f} mm | {'not reached' if first is None else _n(first)} "
             f"| {'-' if wall is None else f'{wall:.0f} s'} | {m['ms_per_episode']:.2f} ms | "
             f"{mem} |"
         )
@@ -139,9 +139,14 @@ def table_markdown(summary: dict) -> str:
         f = med["first_1mm_episode"]
         lines.append(
             f"| seeds | {label} | median | | {med['final_error_mm']:.2f} mm | "
-            f"{'not reached' if f is None else f'{f:,.0f}'} | | | |"
+            f"{'not reached' if f is None else _n(f)} | | | |"
         )
-    return "\n".join(lines).replace(",", "\u2009")
+    return "\n".join(lines)
+
+
+def _n(v) -> str:
+    """An episode count with thin spaces between the thousands."""
+    return f"{v:,.0f}".replace(",", "\u2009")
 
 
 def cosines(path: Path) -> dict:
@@ -303,7 +308,15 @@ def _figure(runs, path: Path) -> None:
         e = error_curves(m, "episode")
         seen = label in {h.get_label() for h in ax.get_lines()}
         ax.plot(e[:, 0], e[:, 1], color=c, lw=1.2, label=None if seen else label)
-    for ax, title in zip(axes, ("seed 0: k and the estimators", "five seeds"), strict=True):
+    shipped = ROOT / "neuromotor" / "pretrained" / "np-two-rnn-seed0" / METRICS
+    if shipped.exists():  # node perturbation's default, for reference, over the same episodes
+        e = error_curves(json.loads(shipped.read_text()), "episode")
+        for ax, stop in zip(axes, (SWEEP_EPISODES, SEED_EPISODES), strict=True):
+            keep = e[:, 0] <= stop + 5_200
+            ax.plot(e[keep, 0], e[keep, 1], "k--", lw=1.2,
+                    label="node perturbation (default), seed 0, shipped run")  # fmt: skip
+    titles = ("seed 0: the dimension k of the subspace", "five seeds")
+    for ax, title in zip(axes, titles, strict=True):
         ax.axhline(1.0, color="k", lw=0.6, ls="--")
         ax.set(xlabel="episodes", yscale="log", title=title)
         ax.grid(alpha=0.3)
