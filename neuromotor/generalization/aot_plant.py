@@ -123,7 +123,8 @@ def aot_plant(
             with torch.no_grad():
                 program = torch.export.export(module, (*args, u), strict=False)
             path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+            # the packager wants a name ending in .pt2; the rename makes the write atomic
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.pt2")
             import torch._inductor as inductor
 
             inductor.aoti_compile_and_package(program, package_path=str(tmp))
