@@ -342,7 +342,8 @@ def open_library(
     """The library of a search: loaded from ``path`` if it exists, else built (learned + sweep).
 
     Args:
-        run, settings: the run and the search (its sweep settings).
+        run: the trained run.
+        settings: the search (its sweep settings).
         path: a library file (`InitialStateLibrary.save`); loaded if it exists.
         batch_rows: as for `reach_ends`.
         cache: a file for the built library (learned entries and the sweep, nothing solved),
